@@ -1,0 +1,29 @@
+# Two commands: `make demo` and `make test`. Both create .venv and install the project when needed.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEMO_OUT ?= demo-out
+
+.PHONY: demo test lint clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	rm -rf $(DEMO_OUT)
+	$(BIN)/echidna-sim allocate --geometry desi-echidna --catalog poisson --field-deg 0.6 \
+		--passes 5 --seed 1 --exact --out $(DEMO_OUT)/allocation
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check allocator echidna_sim scripts tests
+	$(BIN)/ruff format --check allocator echidna_sim scripts tests
+
+clean:
+	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache
