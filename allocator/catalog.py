@@ -106,6 +106,9 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
                 raise InputError(f"{where}: missing column {name}")
             return np.full(len(tab), default, dtype=dtype)
         col = tab[cols[name]]
+        if hasattr(col, "mask") and np.issubdtype(np.dtype(dtype), np.floating) \
+                and col.dtype.kind == "f":
+            col = np.ma.filled(col, np.nan)  # FITS readers mask NaN: report it as not finite
         if hasattr(col, "mask") and np.any(np.ma.getmaskarray(col)):
             row = int(np.flatnonzero(np.ma.getmaskarray(col))[0])
             raise InputError(f"{where}: column {name} row {row} is empty")
@@ -182,6 +185,6 @@ def _target_types(where, cols, tab, pos: Positioner) -> np.ndarray:
     out = np.empty(n, dtype=np.int16)
     for i, v in enumerate(values):
         if v not in lookup:
-            raise InputError(f"{where}: SPINE_TYPE row {i} is {v!r}; known: {', '.join(names)}")
+            raise InputError(f"{where}: SPINE_TYPE row {i} is {str(v)!r}; known: {', '.join(names)}")
         out[i] = lookup[v]
     return out

@@ -31,7 +31,8 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["EnvelopeModel", "cardioid_cover", "candidate_regions", "parked_regions"]
+__all__ = ["EnvelopeModel", "cardioid_cover", "candidate_regions", "parked_regions",
+           "envelopes_conflict"]
 
 
 @lru_cache(maxsize=64)
@@ -157,3 +158,30 @@ def _bounding_discs(regions: np.ndarray) -> np.ndarray:
     centre = np.where(contains[..., None], np.where((r0 >= r1)[..., None], c0, c1), centre)
     out[..., :2], out[..., 2] = centre, rad * (1.0 + 1e-12) + 1e-12
     return out
+
+
+def envelopes_conflict(home_a, target_a, home_b, target_b, error_fraction: float,
+                       clearance_mm: float) -> bool:
+    """Whether two spines' envelopes conflict in either phase (None as target: parked).
+
+    ``home_*`` are the pivots' (x, y) in mm; ``clearance_mm`` is the equal-height clearance
+    (``EnvelopeModel.clearance_mm``). A convenience over the kernel for checks and studies.
+    """
+    from ._envelope_kernels import regions_conflict
+
+    regs, bnds = [], []
+    for home, target in ((home_a, target_a), (home_b, target_b)):
+        h = np.asarray(home, float).reshape(1, 2)
+        if target is None:
+            reg, bnd = parked_regions(h)
+        else:
+            reg, bnd = candidate_regions(h, np.asarray(target, float).reshape(1, 2),
+                                         error_fraction)
+        regs.append(reg)
+        bnds.append(bnd)
+    regions = np.concatenate(regs)
+    bounds = np.concatenate(bnds)
+    dh = np.asarray(home_a, float) - np.asarray(home_b, float)
+    buf = [np.empty(5) for _ in range(3)]
+    return any(regions_conflict(regions, bounds, 0, 1, ph, dh[0], dh[1], clearance_mm, *buf)
+               for ph in range(2))

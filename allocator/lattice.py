@@ -56,7 +56,12 @@ class Homes:
 
 
 def _lattice(pitch_mm: float, field_mm: float) -> tuple[np.ndarray, np.ndarray]:
-    """Hexagonal lattice points inside the centred square; returns xy (S, 2) and colour (S,)."""
+    """Hexagonal lattice points inside the centred square.
+
+    Returns xy (S, 2) and colour (S, 2): column 0 the three-colouring (q - r) mod 3 of the
+    triangular lattice (no two neighbours share a colour), column 1 the stripe index q mod 3
+    (lines of neighbouring points along a2, three pitches apart along a1).
+    """
     half = 0.5 * field_mm
     row_mm = pitch_mm * np.sqrt(3.0) / 2.0
     r_max = int(np.floor(half / row_mm + 1e-9))
@@ -67,7 +72,7 @@ def _lattice(pitch_mm: float, field_mm: float) -> tuple[np.ndarray, np.ndarray]:
                       np.floor((half - shift) / pitch_mm + 1e-9) + 1).astype(np.int64)
         x = q * pitch_mm + shift
         xy.append(np.column_stack([x, np.full_like(x, r * row_mm, dtype=float)]))
-        colour.append(np.mod(q - r, 3))
+        colour.append(np.column_stack([np.mod(q - r, 3), np.mod(q, 3)]))
     return np.concatenate(xy), np.concatenate(colour)
 
 
@@ -119,15 +124,17 @@ def build_homes(pos: Positioner, field_deg: float, passes: int, rng: np.random.G
 
 
 def _spine_types(pos: Positioner, colour: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    n = colour.size
+    n = colour.shape[0]
     if len(pos.spine_types) == 1:
         return np.zeros(n, dtype=np.int16)
-    if pos.type_layout == "sublattice":
-        # One of the three hexagonal sub-lattices (colour 0) carries the minority type, so each
+    if pos.type_layout in ("sublattice", "stripes"):
+        # 'sublattice': one of the three hexagonal sub-lattices carries the minority type, so each
         # minority spine has six majority neighbours and no two minority spines are adjacent.
+        # 'stripes': every third line of spines carries the minority type.
         minority = int(np.argmin([t.weight for t in pos.spine_types]))
         majority = 1 - minority
-        return np.where(colour == 0, minority, majority).astype(np.int16)
+        col = colour[:, 0] if pos.type_layout == "sublattice" else colour[:, 1]
+        return np.where(col == 0, minority, majority).astype(np.int16)
     w = np.array([t.weight for t in pos.spine_types], dtype=float)
     counts = np.floor(n * w / w.sum()).astype(int)
     counts[0] += n - counts.sum()

@@ -18,7 +18,7 @@ __all__ = ["Positioner", "SpineType", "load_positioner", "preset_names", "EXCLUS
 
 KINDS = ("spine", "thetaphi")
 DITHERS = ("none", "r2", "random")
-TYPE_LAYOUTS = ("sublattice", "random")
+TYPE_LAYOUTS = ("sublattice", "stripes", "random")
 # How the paper's 'exclusion radius' r turns into the minimum separation of two targets allocated in
 # one pass: 'separation' reads it as the allowed distance between targets (min separation r: a
 # circle of radius r around an allocated target that no other allocated target may enter);
@@ -109,11 +109,11 @@ class Positioner:
         names = [t.name for t in self.spine_types]
         if len(set(names)) != len(names):
             raise InputError(f"{where}: spine type names must be unique, got {names}")
-        if self.type_layout == "sublattice" and len(self.spine_types) > 1:
+        if self.type_layout in ("sublattice", "stripes") and len(self.spine_types) > 1:
             weights = sorted(t.weight for t in self.spine_types)
             if len(weights) != 2 or weights[1] != 2 * weights[0]:
                 raise InputError(
-                    f"{where}: type_layout 'sublattice' needs exactly two types in ratio 2:1; "
+                    f"{where}: type_layout {self.type_layout!r} needs two types in ratio 2:1; "
                     "use type_layout = 'random' for other mixes"
                 )
         if any((not isinstance(i, int)) or i < 0 for i in self.disabled):

@@ -1,0 +1,153 @@
+"""One driver that every command and script calls: geometry -> catalogue -> candidates ->
+conflicts -> annealing -> yields and bounds."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .anneal import AnnealResult, AnnealSettings, anneal, make_problem
+from .bounds import exact_optimum, lp_bound, max_flow_bound
+from .candidates import Candidates, build_candidates
+from .catalog import Catalog, poisson_catalog, read_catalog
+from .conflicts import Conflicts, build_conflicts
+from .errors import InputError
+from .lattice import Homes, build_homes
+from .merit import MeritModel
+from .positioner import EXCLUSION_READINGS, Positioner, load_positioner
+from .yields import yield_table
+
+__all__ = ["AllocationConfig", "AllocationRun", "run_allocation"]
+
+LP_MAX_CANDIDATES = 150_000  # beyond this the LP bound is computed only when asked (--exact)
+
+
+@dataclass(frozen=True)
+class AllocationConfig:
+    """Everything that determines an allocation; same config, same result."""
+
+    geometry: str = "desi-echidna"
+    catalog: str = "poisson"
+    field_deg: float | None = None
+    passes: int | None = None
+    seed: int = 0
+    anneal: AnnealSettings = field(default_factory=AnnealSettings)
+    merit: MeritModel = field(default_factory=MeritModel)
+    exact: bool = False
+    exact_time_limit_s: float = 300.0
+    disabled: tuple[int, ...] = ()
+    exclusion_reading: str = "separation"
+    error_fraction: float | None = None
+    dither: str | None = None
+    type_layout: str | None = None
+    lp: bool | None = None  # None: when the field is small enough
+
+    def __post_init__(self):
+        if self.exclusion_reading not in EXCLUSION_READINGS:
+            raise InputError(f"--exclusion-reading must be one of {EXCLUSION_READINGS}")
+        if not isinstance(self.seed, int | np.integer) or self.seed < 0:
+            raise InputError(f"--seed must be a non-negative integer, got {self.seed}")
+
+
+@dataclass
+class AllocationRun:
+    config: AllocationConfig
+    positioner: Positioner
+    homes: Homes
+    catalog: Catalog
+    candidates: Candidates
+    conflicts: Conflicts
+    result: AnnealResult
+    yields: dict
+    bounds: dict
+    timings_s: dict
+
+    @property
+    def chosen(self) -> np.ndarray:
+        """Indices of the allocated candidates, in fibre order."""
+        return self.result.assigned(self.candidates.n)
+
+
+def resolve_positioner(cfg: AllocationConfig) -> Positioner:
+    pos = load_positioner(cfg.geometry)
+    changes = {k: v for k, v in (("move_error_fraction", cfg.error_fraction),
+                                 ("dither", cfg.dither), ("type_layout", cfg.type_layout))
+               if v is not None}
+    return dataclasses.replace(pos, **changes) if changes else pos
+
+
+def run_allocation(cfg: AllocationConfig, progress: bool = False) -> AllocationRun:
+    """Run the whole allocation for ``cfg``."""
+    timings = {}
+    t = time.perf_counter()
+    pos = resolve_positioner(cfg)
+    field_deg = pos.field_deg if cfg.field_deg is None else cfg.field_deg
+    passes = pos.passes if cfg.passes is None else cfg.passes
+    rng = np.random.default_rng(cfg.seed)
+    homes = build_homes(pos, field_deg, passes, rng, disabled=list(cfg.disabled))
+    cat = poisson_catalog(homes, rng) if cfg.catalog == "poisson" else read_catalog(cfg.catalog, pos)
+    timings["catalogue"] = time.perf_counter() - t
+    t = time.perf_counter()
+    cands = build_candidates(pos, homes, cat, cfg.merit)
+    timings["candidates"] = time.perf_counter() - t
+    t = time.perf_counter()
+    conf = build_conflicts(pos, homes, cat, cands, pos.min_separation_mm(cfg.exclusion_reading),
+                           pos.move_error_fraction)
+    timings["conflicts"] = time.perf_counter() - t
+    prob = make_problem(cands, conf, cat.numobs, homes.disabled, cfg.merit)
+    result = anneal(prob, cfg.anneal, cfg.seed, progress=progress)
+    timings["anneal"] = result.seconds
+    yields = _yields(homes, cat, cands, result)
+    t = time.perf_counter()
+    bounds = _bounds(cfg, cands, conf, cat, yields)
+    timings["bounds"] = time.perf_counter() - t
+    return AllocationRun(cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings)
+
+
+def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult) -> dict:
+    chosen = result.assigned(cands.n)
+    reachable = np.zeros(cat.n_targets, bool)
+    reachable[cands.target] = True
+    enabled = ~homes.disabled
+    n_types = len(homes.type_names)
+    fibres = np.array([np.count_nonzero(enabled & (homes.spine_type == t)) * homes.n_passes
+                       for t in range(n_types)])
+    alloc = np.bincount(homes.spine_type[cands.spine[chosen]], minlength=n_types)
+    return yield_table(cat.cls, cat.numobs, result.nobs, reachable, cat.target_type,
+                       homes.type_names, fibres, alloc)
+
+
+def _bounds(cfg, cands, conf, cat, yields) -> dict:
+    desired = yields["total"]["observations_desired"]
+    made = yields["total"]["observations_made"]
+
+    def pct(obs):
+        return 100.0 * obs / desired if desired else float("nan")
+
+    # candidates permanently blocked by a disabled (never moving) spine cannot be taken
+    counts = np.diff(cands.fibre_ptr)
+    parked = conf.b >= cands.n
+    dead = conf.a[parked][counts[conf.b[parked] - cands.n] == 0]
+    allowed = np.ones(cands.n, bool)
+    allowed[dead] = False
+    flow = max_flow_bound(cands, cat.numobs, allowed)
+    out = {"max_flow": {"observations": flow, "target_yield_pct": pct(flow)}}
+    want_lp = cfg.lp if cfg.lp is not None else (cfg.exact or cands.n <= LP_MAX_CANDIDATES)
+    if want_lp:
+        lp = lp_bound(cands, conf, cat.numobs)
+        lp["target_yield_pct"] = pct(lp["observations"])
+        out["lp"] = lp
+    best = min([flow] + ([out["lp"]["observations"]] if "lp" in out else []))
+    out["upper_bound_target_yield_pct"] = pct(best)
+    if cfg.exact:
+        ex = exact_optimum(cands, conf, cat.numobs, cfg.exact_time_limit_s)
+        ex.pop("x")
+        ex["target_yield_pct"] = pct(ex["observations"])
+        ex["gap_pct"] = pct(ex["observations"] - made)
+        ex["gap_relative_pct"] = 100.0 * (ex["observations"] - made) / ex["observations"] \
+            if ex["observations"] else 0.0
+        out["exact"] = ex
+    return out
