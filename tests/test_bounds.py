@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+
+from allocator.bounds import exact_optimum, lp_bound, max_flow_bound
+from allocator.candidates import Candidates
+from allocator.conflicts import Conflicts
+
+
+def _tiny():
+    """Two spines, one pass, two targets: f0 -> T0 | T1, f1 -> T0; (f0 -> T1) and (f1 -> T0)
+    conflict. Max-flow ignores the conflict (2), the LP halves it (1.5), the optimum is 1."""
+    cands = Candidates(pass_index=np.zeros(3, np.int16), spine=np.array([0, 0, 1], np.int32),
+                       target=np.array([0, 1, 0], np.int32), tilt=np.zeros(3),
+                       weight=np.ones(3), fibre_ptr=np.array([0, 2, 3]), n_spines=2, n_passes=1)
+    a, b = np.array([1]), np.array([2])
+    n_nodes = 3 + 2
+    ptr = np.zeros(n_nodes + 1, np.int64)
+    ptr[2:] = 1
+    ptr[3:] = 2
+    idx = np.array([2, 1], np.int32)
+    conf = Conflicts(ptr, idx, a, b, 0, 1, None, 0.6)
+    return cands, conf, np.ones(2, np.int32)
+
+
+def test_tiny_case_known_answers():
+    cands, conf, numobs = _tiny()
+    assert max_flow_bound(cands, numobs) == 2
+    assert lp_bound(cands, conf, numobs)["observations"] == pytest.approx(1.5)
+    ex = exact_optimum(cands, conf, numobs)
+    assert ex["optimal"] and ex["observations"] == 1
+
+
+def test_bounds_bracket_the_annealing(small_run):
+    run = small_run
+    made = run.yields["total"]["observations_made"]
+    b = run.bounds
+    assert b["max_flow"]["observations"] >= made
+    assert "lp" in b and b["lp"]["observations"] >= made - 1e-6
+    ex = exact_optimum(run.candidates, run.conflicts, run.catalog.numobs, time_limit_s=120)
+    assert ex["optimal"]
+    assert made <= ex["observations"] <= b["lp"]["observations"] + 1e-6
+    assert ex["observations"] <= b["max_flow"]["observations"]
+    # the MILP's allocation obeys every constraint
+    x = ex["x"]
+    on = np.zeros(run.conflicts.n_nodes, bool)
+    on[np.flatnonzero(x)] = True
+    fib = run.candidates.fibre[x]
+    assert np.unique(fib).size == fib.size
+    parked = np.setdiff1d(np.arange(run.homes.n_spines * run.homes.n_passes), fib)
+    on[run.candidates.n + parked] = True
+    assert not np.any(on[run.conflicts.a] & on[run.conflicts.b])
+    assert np.all(np.bincount(run.candidates.target[x], minlength=run.catalog.n_targets)
+                  <= run.catalog.numobs)
