@@ -12,6 +12,7 @@ literally, exp(-1/T) stays above 0.905 and de-assignment stays likely to the end
 and the final state is a random half-filled one (measured by ``scripts/reproduce_poisson.py
 --readings``). We read the end point as T = 1/10, i.e. 1/T rises from 1/(1000 s p) to 10, which
 freezes in the last few per cent of the trials; ``beta_end`` is settable.
+Ties in merit (all Poisson targets weigh the same) are broken uniformly at random.
 
 After the schedule, parked fibres are given their best available targets once, in fibre order (the
 quench): a fibre left parked by a late de-assignment would otherwise be wasted.
@@ -35,20 +36,35 @@ __all__ = ["AnnealSettings", "AnnealResult", "anneal", "Problem", "make_problem"
 CHUNK_TRIALS = 1 << 24
 
 
+BETA_END_PLAIN = 10.0
+BETA_END_REASSIGN = 20.0
+
+
 @dataclass(frozen=True)
 class AnnealSettings:
-    """trials_per_sp: trials per fibre (the paper: 10^5); beta_end: final 1/T (see module)."""
+    """trials_per_sp: trials per fibre (the paper: 10^5); beta_end: final 1/T (see module).
+
+    ``beta_end`` None means 10 for the paper's moves and 20 with ``reassign``: neutral
+    reassignments keep the state mobile after de-assignments have frozen out, so a colder end
+    still gains (measured by scripts/study_reassign.py).
+    """
 
     trials_per_sp: float = 1e5
-    beta_end: float = 10.0
+    beta_end: float | None = None
     reassign: bool = False
     quench: bool = True
 
     def __post_init__(self):
         if not (np.isfinite(self.trials_per_sp) and self.trials_per_sp > 0):
             raise InputError(f"--trials-per-sp must be positive, got {self.trials_per_sp}")
-        if not (np.isfinite(self.beta_end) and self.beta_end > 0):
+        if self.beta_end is not None and not (np.isfinite(self.beta_end) and self.beta_end > 0):
             raise InputError(f"--beta-end must be positive, got {self.beta_end}")
+
+    @property
+    def final_beta(self) -> float:
+        if self.beta_end is not None:
+            return float(self.beta_end)
+        return BETA_END_REASSIGN if self.reassign else BETA_END_PLAIN
 
 
 @dataclass(frozen=True)
@@ -113,7 +129,7 @@ def anneal(prob: Problem, settings: AnnealSettings, seed: int, progress: bool = 
     n_cand = prob.cand_target.size
     sp = max(int(prob.active.size), 1)
     n_total = max(int(round(settings.trials_per_sp * sp)), 1)
-    beta0, beta1 = 1.0 / (1000.0 * sp), float(settings.beta_end)
+    beta0, beta1 = 1.0 / (1000.0 * sp), settings.final_beta
     choice = np.empty(n_fibres, dtype=np.int64)
     blocked = np.zeros(prob.conf_ptr.size - 1, dtype=np.int32)
     nobs = np.zeros(prob.numobs.size, dtype=np.int32)

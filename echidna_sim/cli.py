@@ -32,8 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--seed", type=int, required=True, help="random seed (non-negative integer)")
     a.add_argument("--trials-per-sp", type=float, default=1e5,
                    help="annealing trials per spine x pass (default 1e5, the paper's)")
-    a.add_argument("--beta-end", type=float, default=10.0,
-                   help="final 1/T of the linear schedule (default 10; see allocator.anneal)")
+    a.add_argument("--beta-end", type=float,
+                   help="final 1/T of the linear schedule (default 10, or 20 with --reassign; "
+                   "see allocator.anneal)")
     a.add_argument("--reassign", action="store_true",
                    help="allow direct reassignment moves (paper footnote 2)")
     a.add_argument("--no-quench", action="store_true",

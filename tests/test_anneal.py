@@ -34,7 +34,7 @@ def _problem(geometry, field_deg, passes, seed, numobs_max=1, n_disabled=0, prio
 def _reference(prob, settings, seed):
     n_total = int(round(settings.trials_per_sp * prob.active.size))
     beta0 = 1.0 / (1000.0 * prob.active.size)
-    return anneal_reference(n_total, beta0, settings.beta_end, settings.reassign,
+    return anneal_reference(n_total, beta0, settings.final_beta, settings.reassign,
                             prob.active.tolist(), prob.fibre_ptr.tolist(),
                             prob.cand_target.tolist(), prob.cand_weight.tolist(),
                             prob.numobs.tolist(), prob.conf_ptr.tolist(), prob.conf_idx.tolist(),
