@@ -102,9 +102,27 @@ def switch(f, new, choice, conf_ptr, conf_idx, blocked, cand_target, nobs, n_can
 
 
 @njit
-def anneal_trials(k_start, k_end, n_total, beta0, beta1, reassign, active, fibre_ptr,
-                  cand_target, cand_weight, numobs, conf_ptr, conf_idx, reobs, choice, blocked,
-                  nobs, rng, counts):
+def anneal_trials(
+    k_start,
+    k_end,
+    n_total,
+    beta0,
+    beta1,
+    reassign,
+    active,
+    fibre_ptr,
+    cand_target,
+    cand_weight,
+    numobs,
+    conf_ptr,
+    conf_idx,
+    reobs,
+    choice,
+    blocked,
+    nobs,
+    rng,
+    counts,
+):
     """Trials k_start..k_end-1 of n_total; 1/T rises linearly from beta0 to beta1.
 
     ``counts`` accumulates [assignments, de-assignments, reassignments].
@@ -120,8 +138,9 @@ def anneal_trials(k_start, k_end, n_total, beta0, beta1, reassign, active, fibre
         cur = choice[f]
         parked = n_cand + f
         if cur == parked:
-            c = best_available(f, fibre_ptr, cand_target, cand_weight, numobs, nobs, blocked,
-                               reobs, rng)
+            c = best_available(
+                f, fibre_ptr, cand_target, cand_weight, numobs, nobs, blocked, reobs, rng
+            )
             if c >= 0:
                 switch(f, c, choice, conf_ptr, conf_idx, blocked, cand_target, nobs, n_cand)
                 counts[0] += 1
@@ -141,16 +160,29 @@ def anneal_trials(k_start, k_end, n_total, beta0, beta1, reassign, active, fibre
 
 
 @njit
-def quench(active, fibre_ptr, cand_target, cand_weight, numobs, conf_ptr, conf_idx, reobs,
-           choice, blocked, nobs, rng):
+def quench(
+    active,
+    fibre_ptr,
+    cand_target,
+    cand_weight,
+    numobs,
+    conf_ptr,
+    conf_idx,
+    reobs,
+    choice,
+    blocked,
+    nobs,
+    rng,
+):
     """Give every parked fibre, in order, its best available candidate; returns how many."""
     n_cand = cand_target.size
     done = 0
     for i in range(active.size):
         f = active[i]
         if choice[f] == n_cand + f:
-            c = best_available(f, fibre_ptr, cand_target, cand_weight, numobs, nobs, blocked,
-                               reobs, rng)
+            c = best_available(
+                f, fibre_ptr, cand_target, cand_weight, numobs, nobs, blocked, reobs, rng
+            )
             if c >= 0:
                 switch(f, c, choice, conf_ptr, conf_idx, blocked, cand_target, nobs, n_cand)
                 done += 1

@@ -29,12 +29,26 @@ class XorShift64Star:
         return ((self.next() >> 32) * n) >> 32
 
 
-def anneal_reference(n_total, beta0, beta1, reassign, active, fibre_ptr, cand_target, cand_weight,
-                     numobs, conf_ptr, conf_idx, reobs, rng_state, do_quench=True):
+def anneal_reference(
+    n_total,
+    beta0,
+    beta1,
+    reassign,
+    active,
+    fibre_ptr,
+    cand_target,
+    cand_weight,
+    numobs,
+    conf_ptr,
+    conf_idx,
+    reobs,
+    rng_state,
+    do_quench=True,
+):
     """Run the whole schedule; returns (choice, nobs, counts) as lists."""
     n_cand = len(cand_target)
     n_fibres = len(fibre_ptr) - 1
-    neighbours = [list(conf_idx[conf_ptr[n]:conf_ptr[n + 1]]) for n in range(len(conf_ptr) - 1)]
+    neighbours = [list(conf_idx[conf_ptr[n] : conf_ptr[n + 1]]) for n in range(len(conf_ptr) - 1)]
     choice = [n_cand + f for f in range(n_fibres)]
     blocked = [0] * (len(conf_ptr) - 1)
     nobs = [0] * len(numobs)

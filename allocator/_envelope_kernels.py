@@ -77,8 +77,9 @@ def regions_conflict(regions, bounds, a, b, ph, dhx, dhy, clearance, buf_x, buf_
     """
     # prefilter: the regions lie in their bounding discs, so the hull lies in the segment
     # [dh, centre difference] swept by a disc of the summed bounding radii
-    px, py = _segment_closest_to_origin(dhx, dhy, bounds[a, ph, 0] - bounds[b, ph, 0],
-                                        bounds[a, ph, 1] - bounds[b, ph, 1])
+    px, py = _segment_closest_to_origin(
+        dhx, dhy, bounds[a, ph, 0] - bounds[b, ph, 0], bounds[a, ph, 1] - bounds[b, ph, 1]
+    )
     lo = np.hypot(px, py)
     if lo - (bounds[a, ph, 2] + bounds[b, ph, 2]) >= clearance:
         return False
@@ -100,8 +101,9 @@ def regions_conflict(regions, bounds, a, b, ph, dhx, dhy, clearance, buf_x, buf_
 
 
 @njit
-def envelope_conflict_pairs(regions, bounds, fibre_ptr, n_cand, spine_pairs, pair_dh,
-                            n_spines, n_passes, clearance):
+def envelope_conflict_pairs(
+    regions, bounds, fibre_ptr, n_cand, spine_pairs, pair_dh, n_spines, n_passes, clearance
+):
     """All conflicting node pairs between neighbouring spines, phase by phase.
 
     Nodes are candidates ``0..n_cand-1`` (grouped by fibre f = pass * n_spines + spine through
@@ -135,8 +137,9 @@ def envelope_conflict_pairs(regions, bounds, fibre_ptr, n_cand, spine_pairs, pai
                         continue  # two parked spines never collide
                     hit = False
                     for ph in range(2):
-                        if regions_conflict(regions, bounds, a, b, ph, dhx, dhy, clearance,
-                                            bx, by, br):
+                        if regions_conflict(
+                            regions, bounds, a, b, ph, dhx, dhy, clearance, bx, by, br
+                        ):
                             hit = True
                             break
                     if hit:

@@ -71,20 +71,20 @@ class AnnealSettings:
 class Problem:
     """Flat arrays the kernel works on."""
 
-    active: np.ndarray       # int32 fibres that may be trialled (enabled spines)
-    fibre_ptr: np.ndarray    # int64 (F + 1)
+    active: np.ndarray  # int32 fibres that may be trialled (enabled spines)
+    fibre_ptr: np.ndarray  # int64 (F + 1)
     cand_target: np.ndarray  # int32 (C,)
     cand_weight: np.ndarray  # float64 (C,)
-    numobs: np.ndarray       # int32 (T,)
-    conf_ptr: np.ndarray     # int64 (C + F + 1)
-    conf_idx: np.ndarray     # int32
-    reobs: np.ndarray        # float64 reobs_factor ** k
+    numobs: np.ndarray  # int32 (T,)
+    conf_ptr: np.ndarray  # int64 (C + F + 1)
+    conf_idx: np.ndarray  # int32
+    reobs: np.ndarray  # float64 reobs_factor ** k
 
 
 @dataclass
 class AnnealResult:
-    choice: np.ndarray       # (F,) node chosen by each fibre
-    nobs: np.ndarray         # (T,) observations per target
+    choice: np.ndarray  # (F,) node chosen by each fibre
+    nobs: np.ndarray  # (T,) observations per target
     n_trials: int
     counts: dict
     quenched: int
@@ -101,8 +101,9 @@ class AnnealResult:
         return self.n_trials / self.seconds if self.seconds > 0 else float("nan")
 
 
-def make_problem(cands: Candidates, conf: Conflicts, numobs: np.ndarray, disabled: np.ndarray,
-                 merit: MeritModel) -> Problem:
+def make_problem(
+    cands: Candidates, conf: Conflicts, numobs: np.ndarray, disabled: np.ndarray, merit: MeritModel
+) -> Problem:
     fibres = np.arange(cands.n_spines * cands.n_passes)
     enabled = ~np.tile(disabled, cands.n_passes)
     return Problem(
@@ -122,8 +123,9 @@ def rng_state(seed: int) -> int:
     return int(np.random.SeedSequence(int(seed)).generate_state(1, np.uint64)[0]) | 1
 
 
-def anneal(prob: Problem, settings: AnnealSettings, seed: int, progress: bool = False
-           ) -> AnnealResult:
+def anneal(
+    prob: Problem, settings: AnnealSettings, seed: int, progress: bool = False
+) -> AnnealResult:
     """Run the schedule; same problem, settings and seed give the same result."""
     n_fibres = prob.fibre_ptr.size - 1
     n_cand = prob.cand_target.size
@@ -142,10 +144,27 @@ def anneal(prob: Problem, settings: AnnealSettings, seed: int, progress: bool = 
     if prob.active.size:
         while done < n_total:
             stop = min(done + CHUNK_TRIALS, n_total)
-            anneal_trials(done, stop, n_total, beta0, beta1, settings.reassign, prob.active,
-                          prob.fibre_ptr, prob.cand_target, prob.cand_weight, prob.numobs,
-                          prob.conf_ptr, prob.conf_idx, prob.reobs, choice, blocked, nobs, rng,
-                          counts)
+            anneal_trials(
+                done,
+                stop,
+                n_total,
+                beta0,
+                beta1,
+                settings.reassign,
+                prob.active,
+                prob.fibre_ptr,
+                prob.cand_target,
+                prob.cand_weight,
+                prob.numobs,
+                prob.conf_ptr,
+                prob.conf_idx,
+                prob.reobs,
+                choice,
+                blocked,
+                nobs,
+                rng,
+                counts,
+            )
             if bar is not None:
                 bar.update(stop - done)
             done = stop
@@ -154,12 +173,34 @@ def anneal(prob: Problem, settings: AnnealSettings, seed: int, progress: bool = 
         bar.close()
     quenched = 0
     if settings.quench:
-        quenched = quench(prob.active, prob.fibre_ptr, prob.cand_target, prob.cand_weight,
-                          prob.numobs, prob.conf_ptr, prob.conf_idx, prob.reobs, choice, blocked,
-                          nobs, rng)
-    return AnnealResult(choice, nobs, n_total,
-                        {"assignments": int(counts[0]), "deassignments": int(counts[1]),
-                         "reassignments": int(counts[2])}, int(quenched), seconds, beta0, beta1)
+        quenched = quench(
+            prob.active,
+            prob.fibre_ptr,
+            prob.cand_target,
+            prob.cand_weight,
+            prob.numobs,
+            prob.conf_ptr,
+            prob.conf_idx,
+            prob.reobs,
+            choice,
+            blocked,
+            nobs,
+            rng,
+        )
+    return AnnealResult(
+        choice,
+        nobs,
+        n_total,
+        {
+            "assignments": int(counts[0]),
+            "deassignments": int(counts[1]),
+            "reassignments": int(counts[2]),
+        },
+        int(quenched),
+        seconds,
+        beta0,
+        beta1,
+    )
 
 
 def _progress(total: int, enabled: bool):

@@ -83,15 +83,19 @@ def constraint_matrix(cands: Candidates, conf: Conflicts, numobs: np.ndarray):
     cols.append(pc)
     vals.append(np.ones(pc.size))
     rep = np.repeat(k, counts[pg])
-    members = np.concatenate([np.arange(cands.fibre_ptr[g], cands.fibre_ptr[g + 1]) for g in pg]) \
-        if pg.size else np.zeros(0, np.int64)
+    members = (
+        np.concatenate([np.arange(cands.fibre_ptr[g], cands.fibre_ptr[g + 1]) for g in pg])
+        if pg.size
+        else np.zeros(0, np.int64)
+    )
     rows.append(r0 + rep)
     cols.append(members)
     vals.append(-np.ones(members.size))
     upper.append(np.zeros(pc.size))
     r0 += pc.size
-    a = sparse.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                          shape=(r0, n))
+    a = sparse.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r0, n)
+    )
     return a, np.concatenate(upper), x_upper
 
 
@@ -101,23 +105,42 @@ def lp_bound(cands: Candidates, conf: Conflicts, numobs: np.ndarray) -> dict:
     a, ub, xu = constraint_matrix(cands, conf, numobs)
     if cands.n == 0:
         return {"observations": 0.0, "status": "empty", "seconds": 0.0}
-    res = linprog(-np.ones(cands.n), A_ub=a, b_ub=ub, bounds=np.column_stack([np.zeros_like(xu), xu]),
-                  method="highs")
-    return {"observations": float(-res.fun) if res.status == 0 else float("nan"),
-            "status": res.message, "seconds": time.perf_counter() - t0}
+    res = linprog(
+        -np.ones(cands.n),
+        A_ub=a,
+        b_ub=ub,
+        bounds=np.column_stack([np.zeros_like(xu), xu]),
+        method="highs",
+    )
+    return {
+        "observations": float(-res.fun) if res.status == 0 else float("nan"),
+        "status": res.message,
+        "seconds": time.perf_counter() - t0,
+    }
 
 
-def exact_optimum(cands: Candidates, conf: Conflicts, numobs: np.ndarray,
-                  time_limit_s: float = 300.0) -> dict:
+def exact_optimum(
+    cands: Candidates, conf: Conflicts, numobs: np.ndarray, time_limit_s: float = 300.0
+) -> dict:
     """Exact maximum number of observations by MILP (HiGHS), with the solver's proven bound."""
     t0 = time.perf_counter()
     if cands.n == 0:
-        return {"observations": 0, "dual_bound": 0.0, "optimal": True, "seconds": 0.0,
-                "status": "empty", "x": np.zeros(0, bool)}
+        return {
+            "observations": 0,
+            "dual_bound": 0.0,
+            "optimal": True,
+            "seconds": 0.0,
+            "status": "empty",
+            "x": np.zeros(0, bool),
+        }
     a, ub, xu = constraint_matrix(cands, conf, numobs)
-    res = milp(-np.ones(cands.n), constraints=LinearConstraint(a, -np.inf, ub),
-               integrality=np.ones(cands.n), bounds=Bounds(np.zeros(cands.n), xu),
-               options={"time_limit": float(time_limit_s), "mip_rel_gap": 0.0})
+    res = milp(
+        -np.ones(cands.n),
+        constraints=LinearConstraint(a, -np.inf, ub),
+        integrality=np.ones(cands.n),
+        bounds=Bounds(np.zeros(cands.n), xu),
+        options={"time_limit": float(time_limit_s), "mip_rel_gap": 0.0},
+    )
     x = np.zeros(cands.n, bool) if res.x is None else res.x > 0.5
     dual = getattr(res, "mip_dual_bound", None)
     return {

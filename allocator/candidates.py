@@ -24,11 +24,11 @@ class Candidates(NamedTuple):
     """Candidates, sorted by fibre; arrays of shape (C,) unless noted."""
 
     pass_index: np.ndarray  # int16, 0-based
-    spine: np.ndarray       # int32
-    target: np.ndarray      # int32 row in the catalogue
-    tilt: np.ndarray        # float64, distance from home / patrol radius, 0..1
-    weight: np.ndarray      # float64 static part of the merit
-    fibre_ptr: np.ndarray   # (F + 1,) int64
+    spine: np.ndarray  # int32
+    target: np.ndarray  # int32 row in the catalogue
+    tilt: np.ndarray  # float64, distance from home / patrol radius, 0..1
+    weight: np.ndarray  # float64 static part of the merit
+    fibre_ptr: np.ndarray  # (F + 1,) int64
     n_spines: int
     n_passes: int
 
@@ -53,10 +53,17 @@ def build_candidates(pos: Positioner, homes: Homes, cat: Catalog, merit: MeritMo
         tree_t = cKDTree(cat.xy_mm[tsel])
         for k in range(p):
             tree_s = cKDTree(homes.home_xy_mm[k, ssel])
-            hits = tree_s.sparse_distance_matrix(tree_t, pos.patrol_radius_mm,
-                                                 output_type="ndarray")
-            parts.append((np.full(hits.size, k, np.int16), ssel[hits["i"]].astype(np.int32),
-                          tsel[hits["j"]].astype(np.int32), hits["v"] / pos.patrol_radius_mm))
+            hits = tree_s.sparse_distance_matrix(
+                tree_t, pos.patrol_radius_mm, output_type="ndarray"
+            )
+            parts.append(
+                (
+                    np.full(hits.size, k, np.int16),
+                    ssel[hits["i"]].astype(np.int32),
+                    tsel[hits["j"]].astype(np.int32),
+                    hits["v"] / pos.patrol_radius_mm,
+                )
+            )
     if parts:
         pidx, spine, target, tilt = (np.concatenate(x) for x in zip(*parts, strict=True))
     else:

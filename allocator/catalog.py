@@ -21,20 +21,25 @@ from .positioner import Positioner
 
 __all__ = ["Catalog", "poisson_catalog", "read_catalog", "gnomonic_mm"]
 
-_FORMATS = {".fits": "fits", ".fit": "fits", ".fz": "fits", ".ecsv": "ascii.ecsv",
-            ".csv": "ascii.csv"}
+_FORMATS = {
+    ".fits": "fits",
+    ".fit": "fits",
+    ".fz": "fits",
+    ".ecsv": "ascii.ecsv",
+    ".csv": "ascii.csv",
+}
 
 
 @dataclass(frozen=True)
 class Catalog:
     """Targets on the focal plane (all arrays of shape (T,))."""
 
-    targetid: np.ndarray   # int64
+    targetid: np.ndarray  # int64
     x_mm: np.ndarray
     y_mm: np.ndarray
-    priority: np.ndarray   # float64 > 0
-    numobs: np.ndarray     # int32 >= 1
-    cls: np.ndarray        # str
+    priority: np.ndarray  # float64 > 0
+    numobs: np.ndarray  # int32 >= 1
+    cls: np.ndarray  # str
     target_type: np.ndarray  # int16 index into the positioner's spine types
     source: str = "poisson"
 
@@ -64,9 +69,14 @@ def poisson_catalog(homes: Homes, rng: np.random.Generator) -> Catalog:
     cls = np.concatenate([np.full(p[0].shape[0], "POISSON" if single else p[2]) for p in parts])
     n = xy.shape[0]
     return Catalog(
-        targetid=np.arange(1, n + 1, dtype=np.int64), x_mm=xy[:, 0].copy(), y_mm=xy[:, 1].copy(),
-        priority=np.ones(n), numobs=np.ones(n, dtype=np.int32), cls=cls.astype(str),
-        target_type=ttype, source="poisson",
+        targetid=np.arange(1, n + 1, dtype=np.int64),
+        x_mm=xy[:, 0].copy(),
+        y_mm=xy[:, 1].copy(),
+        priority=np.ones(n),
+        numobs=np.ones(n, dtype=np.int32),
+        cls=cls.astype(str),
+        target_type=ttype,
+        source="poisson",
     )
 
 
@@ -106,8 +116,11 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
                 raise InputError(f"{where}: missing column {name}")
             return np.full(len(tab), default, dtype=dtype)
         col = tab[cols[name]]
-        if hasattr(col, "mask") and np.issubdtype(np.dtype(dtype), np.floating) \
-                and col.dtype.kind == "f":
+        if (
+            hasattr(col, "mask")
+            and np.issubdtype(np.dtype(dtype), np.floating)
+            and col.dtype.kind == "f"
+        ):
             col = np.ma.filled(col, np.nan)  # FITS readers mask NaN: report it as not finite
         if hasattr(col, "mask") and np.any(np.ma.getmaskarray(col)):
             row = int(np.flatnonzero(np.ma.getmaskarray(col))[0])
@@ -115,8 +128,9 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
         try:
             return np.asarray(col, dtype=dtype)
         except (ValueError, TypeError):
-            raise InputError(f"{where}: column {name} is not of type {np.dtype(dtype).name}")\
-                from None
+            raise InputError(
+                f"{where}: column {name} is not of type {np.dtype(dtype).name}"
+            ) from None
 
     if len(tab) == 0:
         raise InputError(f"{where}: catalogue has no rows")
@@ -153,8 +167,16 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
         raise InputError(f"{where}: PRIORITY row {int(np.argmax(priority <= 0))} must be > 0")
     cls = column("CLASS", str, default="TARGET").astype(str)
     ttype = _target_types(where, cols, tab, pos)
-    return Catalog(tid, x.astype(float), y.astype(float), priority, numobs.astype(np.int32),
-                   cls, ttype, source=str(path))
+    return Catalog(
+        tid,
+        x.astype(float),
+        y.astype(float),
+        priority,
+        numobs.astype(np.int32),
+        cls,
+        ttype,
+        source=str(path),
+    )
 
 
 def _finite(where, name, values):
@@ -169,7 +191,9 @@ def _field_centre(meta, ra, dec):
         return float(meta[keys["RA_CEN"]]), float(meta[keys["DEC_CEN"]])
     r, d = np.radians(ra), np.radians(dec)
     v = np.array([np.sum(np.cos(d) * np.cos(r)), np.sum(np.cos(d) * np.sin(r)), np.sum(np.sin(d))])
-    return float(np.degrees(np.arctan2(v[1], v[0]))), float(np.degrees(np.arcsin(v[2] / np.linalg.norm(v))))
+    return float(np.degrees(np.arctan2(v[1], v[0]))), float(
+        np.degrees(np.arcsin(v[2] / np.linalg.norm(v)))
+    )
 
 
 def _target_types(where, cols, tab, pos: Positioner) -> np.ndarray:
@@ -177,14 +201,17 @@ def _target_types(where, cols, tab, pos: Positioner) -> np.ndarray:
     names = pos.type_names
     if "SPINE_TYPE" not in cols:
         if len(names) > 1:
-            raise InputError(f"{where}: missing column SPINE_TYPE (positioner has types "
-                             f"{', '.join(names)})")
+            raise InputError(
+                f"{where}: missing column SPINE_TYPE (positioner has types {', '.join(names)})"
+            )
         return np.zeros(n, dtype=np.int16)
     values = np.asarray(tab[cols["SPINE_TYPE"]]).astype(str)
     lookup = {name: i for i, name in enumerate(names)}
     out = np.empty(n, dtype=np.int16)
     for i, v in enumerate(values):
         if v not in lookup:
-            raise InputError(f"{where}: SPINE_TYPE row {i} is {str(v)!r}; known: {', '.join(names)}")
+            raise InputError(
+                f"{where}: SPINE_TYPE row {i} is {str(v)!r}; known: {', '.join(names)}"
+            )
         out[i] = lookup[v]
     return out

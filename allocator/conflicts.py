@@ -29,12 +29,12 @@ __all__ = ["Conflicts", "build_conflicts"]
 class Conflicts(NamedTuple):
     """Symmetric adjacency over nodes (C candidates, then F parked pseudo-nodes)."""
 
-    ptr: np.ndarray          # (N + 1,) int64
-    idx: np.ndarray          # (2 * pairs,) int32
-    a: np.ndarray            # (pairs,) int64, a < b, unique
+    ptr: np.ndarray  # (N + 1,) int64
+    idx: np.ndarray  # (2 * pairs,) int32
+    a: np.ndarray  # (pairs,) int64, a < b, unique
     b: np.ndarray
-    n_exclusion: int         # pairs from (b), before merging
-    n_envelope: int          # pairs from (c), before merging
+    n_exclusion: int  # pairs from (b), before merging
+    n_envelope: int  # pairs from (c), before merging
     envelope: EnvelopeModel | None
     min_separation_mm: float
 
@@ -43,8 +43,14 @@ class Conflicts(NamedTuple):
         return self.ptr.size - 1
 
 
-def build_conflicts(pos: Positioner, homes: Homes, cat: Catalog, cands: Candidates,
-                    min_separation_mm: float, error_fraction: float) -> Conflicts:
+def build_conflicts(
+    pos: Positioner,
+    homes: Homes,
+    cat: Catalog,
+    cands: Candidates,
+    min_separation_mm: float,
+    error_fraction: float,
+) -> Conflicts:
     """Build exclusion (b) and, for tilting spines, envelope (c) conflicts."""
     s, p, c = homes.n_spines, homes.n_passes, cands.n
     n_nodes = c + s * p
@@ -70,12 +76,12 @@ def _exclusion(cat: Catalog, cands: Candidates, min_sep: float):
     order = np.argsort(key, kind="stable")
     counts = np.bincount(key, minlength=t * cands.n_passes)
     key_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return exclusion_pairs(key_ptr, order.astype(np.int64), cands.spine, close, t,
-                           cands.n_passes)
+    return exclusion_pairs(key_ptr, order.astype(np.int64), cands.spine, close, t, cands.n_passes)
 
 
-def _envelope(pos: Positioner, homes: Homes, cat: Catalog, cands: Candidates, min_sep: float,
-              e: float):
+def _envelope(
+    pos: Positioner, homes: Homes, cat: Catalog, cands: Candidates, min_sep: float, e: float
+):
     home = homes.home_xy_mm[cands.pass_index, cands.spine]
     creg, cbnd = candidate_regions(home, cat.xy_mm[cands.target], e)
     preg, pbnd = parked_regions(homes.home_xy_mm.reshape(-1, 2))
@@ -88,8 +94,17 @@ def _envelope(pos: Positioner, homes: Homes, cat: Catalog, cands: Candidates, mi
     pairs = tree.query_pairs(2.0 * offset + model.clearance_mm, output_type="ndarray")
     pairs = pairs.astype(np.int64)
     dh = homes.base_xy_mm[pairs[:, 0]] - homes.base_xy_mm[pairs[:, 1]]
-    a, b = envelope_conflict_pairs(regions, bounds, cands.fibre_ptr, cands.n, pairs, dh,
-                                   homes.n_spines, homes.n_passes, model.clearance_mm)
+    a, b = envelope_conflict_pairs(
+        regions,
+        bounds,
+        cands.fibre_ptr,
+        cands.n,
+        pairs,
+        dh,
+        homes.n_spines,
+        homes.n_passes,
+        model.clearance_mm,
+    )
     return a, b, model
 
 

@@ -31,8 +31,13 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["EnvelopeModel", "cardioid_cover", "candidate_regions", "parked_regions",
-           "envelopes_conflict"]
+__all__ = [
+    "EnvelopeModel",
+    "cardioid_cover",
+    "candidate_regions",
+    "parked_regions",
+    "envelopes_conflict",
+]
 
 
 @lru_cache(maxsize=64)
@@ -160,8 +165,9 @@ def _bounding_discs(regions: np.ndarray) -> np.ndarray:
     return out
 
 
-def envelopes_conflict(home_a, target_a, home_b, target_b, error_fraction: float,
-                       clearance_mm: float) -> bool:
+def envelopes_conflict(
+    home_a, target_a, home_b, target_b, error_fraction: float, clearance_mm: float
+) -> bool:
     """Whether two spines' envelopes conflict in either phase (None as target: parked).
 
     ``home_*`` are the pivots' (x, y) in mm; ``clearance_mm`` is the equal-height clearance
@@ -175,13 +181,14 @@ def envelopes_conflict(home_a, target_a, home_b, target_b, error_fraction: float
         if target is None:
             reg, bnd = parked_regions(h)
         else:
-            reg, bnd = candidate_regions(h, np.asarray(target, float).reshape(1, 2),
-                                         error_fraction)
+            reg, bnd = candidate_regions(h, np.asarray(target, float).reshape(1, 2), error_fraction)
         regs.append(reg)
         bnds.append(bnd)
     regions = np.concatenate(regs)
     bounds = np.concatenate(bnds)
     dh = np.asarray(home_a, float) - np.asarray(home_b, float)
     buf = [np.empty(5) for _ in range(3)]
-    return any(regions_conflict(regions, bounds, 0, 1, ph, dh[0], dh[1], clearance_mm, *buf)
-               for ph in range(2))
+    return any(
+        regions_conflict(regions, bounds, 0, 1, ph, dh[0], dh[1], clearance_mm, *buf)
+        for ph in range(2)
+    )

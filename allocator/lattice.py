@@ -68,16 +68,19 @@ def _lattice(pitch_mm: float, field_mm: float) -> tuple[np.ndarray, np.ndarray]:
     xy, colour = [], []
     for r in range(-r_max, r_max + 1):
         shift = 0.5 * r * pitch_mm
-        q = np.arange(np.ceil((-half - shift) / pitch_mm - 1e-9),
-                      np.floor((half - shift) / pitch_mm + 1e-9) + 1).astype(np.int64)
+        q = np.arange(
+            np.ceil((-half - shift) / pitch_mm - 1e-9),
+            np.floor((half - shift) / pitch_mm + 1e-9) + 1,
+        ).astype(np.int64)
         x = q * pitch_mm + shift
         xy.append(np.column_stack([x, np.full_like(x, r * row_mm, dtype=float)]))
         colour.append(np.column_stack([np.mod(q - r, 3), np.mod(q, 3)]))
     return np.concatenate(xy), np.concatenate(colour)
 
 
-def dither_offsets_mm(scheme: str, passes: int, pitch_mm: float,
-                      rng: np.random.Generator | None = None) -> np.ndarray:
+def dither_offsets_mm(
+    scheme: str, passes: int, pitch_mm: float, rng: np.random.Generator | None = None
+) -> np.ndarray:
     """Offsets (P, 2) in mm of the homes in each pass, for the given dither scheme."""
     a = np.array([[pitch_mm, 0.0], [0.5 * pitch_mm, pitch_mm * np.sqrt(3.0) / 2.0]])
     k = np.arange(passes)[:, None]
@@ -95,8 +98,13 @@ def dither_offsets_mm(scheme: str, passes: int, pitch_mm: float,
     return uv @ a
 
 
-def build_homes(pos: Positioner, field_deg: float, passes: int, rng: np.random.Generator,
-                disabled: np.ndarray | list[int] | None = None) -> Homes:
+def build_homes(
+    pos: Positioner,
+    field_deg: float,
+    passes: int,
+    rng: np.random.Generator,
+    disabled: np.ndarray | list[int] | None = None,
+) -> Homes:
     """Lay the lattice of ``pos`` on a square field of ``field_deg`` degrees for ``passes`` passes.
 
     ``disabled`` adds to the positioner's own list of disabled spines.

@@ -48,5 +48,8 @@ class MeritModel:
         return self.reobs_factor ** np.arange(max_numobs + 1, dtype=float)
 
     def to_dict(self) -> dict:
-        return {"pass_factor": self.pass_factor, "reobs_factor": self.reobs_factor,
-                "tilt_weight": self.tilt_weight}
+        return {
+            "pass_factor": self.pass_factor,
+            "reobs_factor": self.reobs_factor,
+            "tilt_weight": self.tilt_weight,
+        }

@@ -21,8 +21,17 @@ from .pipeline import AllocationRun
 __all__ = ["write_allocation", "summary_dict", "SCHEMAS", "atomic_dir", "package_versions"]
 
 SCHEMAS = {
-    "allocation.fits": ["PASS", "SPINE", "SPINE_TYPE", "TARGETID", "X_MM", "Y_MM", "HOME_X_MM",
-                        "HOME_Y_MM", "TILT"],
+    "allocation.fits": [
+        "PASS",
+        "SPINE",
+        "SPINE_TYPE",
+        "TARGETID",
+        "X_MM",
+        "Y_MM",
+        "HOME_X_MM",
+        "HOME_Y_MM",
+        "TILT",
+    ],
     "targets.fits": ["TARGETID", "CLASS", "PRIORITY", "NUMOBS", "NOBS", "X_MM", "Y_MM"],
     "homes.fits": ["PASS", "SPINE", "SPINE_TYPE", "HOME_X_MM", "HOME_Y_MM", "DISABLED"],
     "candidates.fits": ["PASS", "SPINE", "TARGETID", "TILT"],
@@ -73,36 +82,60 @@ def _tables(run: AllocationRun) -> dict:
     p, s = cands.pass_index[ch], cands.spine[ch]
     t = cands.target[ch]
     home = homes.home_xy_mm[p, s]
-    alloc = Table({
-        "PASS": (p + 1).astype(np.int16), "SPINE": s.astype(np.int32),
-        "SPINE_TYPE": tnames[homes.spine_type[s]], "TARGETID": cat.targetid[t],
-        "X_MM": cat.x_mm[t], "Y_MM": cat.y_mm[t], "HOME_X_MM": home[:, 0],
-        "HOME_Y_MM": home[:, 1], "TILT": cands.tilt[ch],
-    })
-    alloc["TILT_DEG"] = np.degrees(np.arctan2(cands.tilt[ch] * run.positioner.patrol_radius_mm,
-                                              run.positioner.spine_length_mm))
-    targets = Table({
-        "TARGETID": cat.targetid, "CLASS": cat.cls, "PRIORITY": cat.priority,
-        "NUMOBS": cat.numobs.astype(np.int32), "NOBS": run.result.nobs.astype(np.int32),
-        "X_MM": cat.x_mm, "Y_MM": cat.y_mm,
-    })
+    alloc = Table(
+        {
+            "PASS": (p + 1).astype(np.int16),
+            "SPINE": s.astype(np.int32),
+            "SPINE_TYPE": tnames[homes.spine_type[s]],
+            "TARGETID": cat.targetid[t],
+            "X_MM": cat.x_mm[t],
+            "Y_MM": cat.y_mm[t],
+            "HOME_X_MM": home[:, 0],
+            "HOME_Y_MM": home[:, 1],
+            "TILT": cands.tilt[ch],
+        }
+    )
+    alloc["TILT_DEG"] = np.degrees(
+        np.arctan2(cands.tilt[ch] * run.positioner.patrol_radius_mm, run.positioner.spine_length_mm)
+    )
+    targets = Table(
+        {
+            "TARGETID": cat.targetid,
+            "CLASS": cat.cls,
+            "PRIORITY": cat.priority,
+            "NUMOBS": cat.numobs.astype(np.int32),
+            "NOBS": run.result.nobs.astype(np.int32),
+            "X_MM": cat.x_mm,
+            "Y_MM": cat.y_mm,
+        }
+    )
     targets["SPINE_TYPE"] = tnames[cat.target_type]
     n_s, n_p = homes.n_spines, homes.n_passes
-    homes_t = Table({
-        "PASS": np.repeat(np.arange(1, n_p + 1), n_s).astype(np.int16),
-        "SPINE": np.tile(np.arange(n_s), n_p).astype(np.int32),
-        "SPINE_TYPE": np.tile(tnames[homes.spine_type], n_p),
-        "HOME_X_MM": homes.home_xy_mm[:, :, 0].ravel(),
-        "HOME_Y_MM": homes.home_xy_mm[:, :, 1].ravel(),
-        "DISABLED": np.tile(homes.disabled, n_p),
-    })
-    cand_t = Table({
-        "PASS": (cands.pass_index + 1).astype(np.int16), "SPINE": cands.spine.astype(np.int32),
-        "TARGETID": cat.targetid[cands.target], "TILT": cands.tilt,
-    })
+    homes_t = Table(
+        {
+            "PASS": np.repeat(np.arange(1, n_p + 1), n_s).astype(np.int16),
+            "SPINE": np.tile(np.arange(n_s), n_p).astype(np.int32),
+            "SPINE_TYPE": np.tile(tnames[homes.spine_type], n_p),
+            "HOME_X_MM": homes.home_xy_mm[:, :, 0].ravel(),
+            "HOME_Y_MM": homes.home_xy_mm[:, :, 1].ravel(),
+            "DISABLED": np.tile(homes.disabled, n_p),
+        }
+    )
+    cand_t = Table(
+        {
+            "PASS": (cands.pass_index + 1).astype(np.int16),
+            "SPINE": cands.spine.astype(np.int32),
+            "TARGETID": cat.targetid[cands.target],
+            "TILT": cands.tilt,
+        }
+    )
     cand_t["WEIGHT"] = cands.weight
-    return {"allocation.fits": alloc, "targets.fits": targets, "homes.fits": homes_t,
-            "candidates.fits": cand_t}
+    return {
+        "allocation.fits": alloc,
+        "targets.fits": targets,
+        "homes.fits": homes_t,
+        "candidates.fits": cand_t,
+    }
 
 
 def summary_dict(run: AllocationRun) -> dict:
@@ -111,13 +144,20 @@ def summary_dict(run: AllocationRun) -> dict:
     return {
         "command": "allocate",
         "parameters": {
-            "geometry": cfg.geometry, "catalog": cfg.catalog, "field_deg": run.homes.field_mm
-            / (3600.0 * pos.plate_scale_mm_per_arcsec), "passes": run.homes.n_passes,
-            "seed": cfg.seed, "trials_per_sp": cfg.anneal.trials_per_sp,
-            "beta_start": r.beta_start, "beta_end": r.beta_end, "reassign": cfg.anneal.reassign,
-            "quench": cfg.anneal.quench, "exact": cfg.exact, "disabled": sorted(
-                int(i) for i in np.flatnonzero(run.homes.disabled)),
-            "exclusion_reading": cfg.exclusion_reading, "merit": cfg.merit.to_dict(),
+            "geometry": cfg.geometry,
+            "catalog": cfg.catalog,
+            "field_deg": run.homes.field_mm / (3600.0 * pos.plate_scale_mm_per_arcsec),
+            "passes": run.homes.n_passes,
+            "seed": cfg.seed,
+            "trials_per_sp": cfg.anneal.trials_per_sp,
+            "beta_start": r.beta_start,
+            "beta_end": r.beta_end,
+            "reassign": cfg.anneal.reassign,
+            "quench": cfg.anneal.quench,
+            "exact": cfg.exact,
+            "disabled": sorted(int(i) for i in np.flatnonzero(run.homes.disabled)),
+            "exclusion_reading": cfg.exclusion_reading,
+            "merit": cfg.merit.to_dict(),
         },
         "positioner": pos.to_dict(),
         "constraints": {
@@ -125,16 +165,25 @@ def summary_dict(run: AllocationRun) -> dict:
             "min_target_separation_mm": conf.min_separation_mm,
             "patrol_radius_mm": pos.patrol_radius_mm,
             "envelopes": None if conf.envelope is None else conf.envelope.to_dict(),
-            "exclusion_pairs": conf.n_exclusion, "envelope_pairs": conf.n_envelope,
+            "exclusion_pairs": conf.n_exclusion,
+            "envelope_pairs": conf.n_envelope,
             "conflict_pairs": int(conf.a.size),
             "parked_obstacle_pairs": int(np.count_nonzero(conf.b >= run.candidates.n)),
         },
-        "counts": {"spines": run.homes.n_spines, "disabled_spines": int(run.homes.disabled.sum()),
-                   "targets": run.catalog.n_targets, "candidates": run.candidates.n},
+        "counts": {
+            "spines": run.homes.n_spines,
+            "disabled_spines": int(run.homes.disabled.sum()),
+            "targets": run.catalog.n_targets,
+            "candidates": run.candidates.n,
+        },
         "yields": run.yields,
         "bounds": run.bounds,
-        "annealing": {"trials": r.n_trials, "trials_per_second": r.trials_per_second,
-                      **r.counts, "quenched": r.quenched},
+        "annealing": {
+            "trials": r.n_trials,
+            "trials_per_second": r.trials_per_second,
+            **r.counts,
+            "quenched": r.quenched,
+        },
         "timings_s": run.timings_s,
         "versions": package_versions(),
     }
@@ -148,7 +197,9 @@ def write_allocation(run: AllocationRun, out_dir: str | Path) -> Path:
             table.write(tmp / name, format="fits")
         real = run.conflicts.b < run.candidates.n
         np.savez_compressed(
-            tmp / "conflicts.npz", a=run.conflicts.a[real], b=run.conflicts.b[real],
+            tmp / "conflicts.npz",
+            a=run.conflicts.a[real],
+            b=run.conflicts.b[real],
             park_candidate=run.conflicts.a[~real],
             park_fibre=run.conflicts.b[~real] - run.candidates.n,
         )

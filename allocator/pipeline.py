@@ -73,9 +73,15 @@ class AllocationRun:
 
 def resolve_positioner(cfg: AllocationConfig) -> Positioner:
     pos = load_positioner(cfg.geometry)
-    changes = {k: v for k, v in (("move_error_fraction", cfg.error_fraction),
-                                 ("dither", cfg.dither), ("type_layout", cfg.type_layout))
-               if v is not None}
+    changes = {
+        k: v
+        for k, v in (
+            ("move_error_fraction", cfg.error_fraction),
+            ("dither", cfg.dither),
+            ("type_layout", cfg.type_layout),
+        )
+        if v is not None
+    }
     return dataclasses.replace(pos, **changes) if changes else pos
 
 
@@ -88,14 +94,22 @@ def run_allocation(cfg: AllocationConfig, progress: bool = False) -> AllocationR
     passes = pos.passes if cfg.passes is None else cfg.passes
     rng = np.random.default_rng(cfg.seed)
     homes = build_homes(pos, field_deg, passes, rng, disabled=list(cfg.disabled))
-    cat = poisson_catalog(homes, rng) if cfg.catalog == "poisson" else read_catalog(cfg.catalog, pos)
+    cat = (
+        poisson_catalog(homes, rng) if cfg.catalog == "poisson" else read_catalog(cfg.catalog, pos)
+    )
     timings["catalogue"] = time.perf_counter() - t
     t = time.perf_counter()
     cands = build_candidates(pos, homes, cat, cfg.merit)
     timings["candidates"] = time.perf_counter() - t
     t = time.perf_counter()
-    conf = build_conflicts(pos, homes, cat, cands, pos.min_separation_mm(cfg.exclusion_reading),
-                           pos.move_error_fraction)
+    conf = build_conflicts(
+        pos,
+        homes,
+        cat,
+        cands,
+        pos.min_separation_mm(cfg.exclusion_reading),
+        pos.move_error_fraction,
+    )
     timings["conflicts"] = time.perf_counter() - t
     prob = make_problem(cands, conf, cat.numobs, homes.disabled, cfg.merit)
     result = anneal(prob, cfg.anneal, cfg.seed, progress=progress)
@@ -113,11 +127,23 @@ def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult)
     reachable[cands.target] = True
     enabled = ~homes.disabled
     n_types = len(homes.type_names)
-    fibres = np.array([np.count_nonzero(enabled & (homes.spine_type == t)) * homes.n_passes
-                       for t in range(n_types)])
+    fibres = np.array(
+        [
+            np.count_nonzero(enabled & (homes.spine_type == t)) * homes.n_passes
+            for t in range(n_types)
+        ]
+    )
     alloc = np.bincount(homes.spine_type[cands.spine[chosen]], minlength=n_types)
-    return yield_table(cat.cls, cat.numobs, result.nobs, reachable, cat.target_type,
-                       homes.type_names, fibres, alloc)
+    return yield_table(
+        cat.cls,
+        cat.numobs,
+        result.nobs,
+        reachable,
+        cat.target_type,
+        homes.type_names,
+        fibres,
+        alloc,
+    )
 
 
 def _bounds(cfg, cands, conf, cat, yields) -> dict:
@@ -147,7 +173,8 @@ def _bounds(cfg, cands, conf, cat, yields) -> dict:
         ex.pop("x")
         ex["target_yield_pct"] = pct(ex["observations"])
         ex["gap_pct"] = pct(ex["observations"] - made)
-        ex["gap_relative_pct"] = 100.0 * (ex["observations"] - made) / ex["observations"] \
-            if ex["observations"] else 0.0
+        ex["gap_relative_pct"] = (
+            100.0 * (ex["observations"] - made) / ex["observations"] if ex["observations"] else 0.0
+        )
         out["exact"] = ex
     return out

@@ -82,8 +82,14 @@ class Positioner:
         where = f"positioner {self.name!r}"
         if self.kind not in KINDS:
             raise InputError(f"{where}: kind must be one of {KINDS}, got {self.kind!r}")
-        for key in ("pitch_mm", "patrol_radius_mm", "exclusion_mm", "plate_scale_mm_per_arcsec",
-                    "spine_length_mm", "field_deg"):
+        for key in (
+            "pitch_mm",
+            "patrol_radius_mm",
+            "exclusion_mm",
+            "plate_scale_mm_per_arcsec",
+            "spine_length_mm",
+            "field_deg",
+        ):
             value = getattr(self, key)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise InputError(f"{where}: {key} must be a positive number, got {value!r}")
@@ -173,8 +179,17 @@ def positioner_from_dict(raw: dict, name: str, source: str = "<dict>") -> Positi
     unknown = sorted(set(raw) - _KEYS)
     if unknown:
         raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
-    missing = [k for k in ("kind", "pitch_mm", "patrol_radius_mm", "exclusion_mm",
-                           "plate_scale_mm_per_arcsec") if k not in raw]
+    missing = [
+        k
+        for k in (
+            "kind",
+            "pitch_mm",
+            "patrol_radius_mm",
+            "exclusion_mm",
+            "plate_scale_mm_per_arcsec",
+        )
+        if k not in raw
+    ]
     if missing:
         raise InputError(f"{source}: missing key(s) {', '.join(missing)}")
     kwargs = dict(raw)
@@ -192,8 +207,16 @@ def positioner_from_dict(raw: dict, name: str, source: str = "<dict>") -> Positi
             )
         if "disabled" in kwargs:
             kwargs["disabled"] = tuple(kwargs["disabled"])
-        for key in ("pitch_mm", "patrol_radius_mm", "exclusion_mm", "plate_scale_mm_per_arcsec",
-                    "spine_length_mm", "body_clearance_mm", "field_deg", "move_error_fraction"):
+        for key in (
+            "pitch_mm",
+            "patrol_radius_mm",
+            "exclusion_mm",
+            "plate_scale_mm_per_arcsec",
+            "spine_length_mm",
+            "body_clearance_mm",
+            "field_deg",
+            "move_error_fraction",
+        ):
             if key in kwargs:
                 if isinstance(kwargs[key], bool) or not isinstance(kwargs[key], int | float):
                     raise InputError(f"{key} must be a number, got {kwargs[key]!r}")

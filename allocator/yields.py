@@ -12,9 +12,16 @@ import numpy as np
 __all__ = ["yield_table"]
 
 
-def yield_table(cls: np.ndarray, numobs: np.ndarray, nobs: np.ndarray, reachable: np.ndarray,
-                target_type: np.ndarray, type_names, n_fibres_by_type: np.ndarray,
-                n_alloc_by_type: np.ndarray) -> dict:
+def yield_table(
+    cls: np.ndarray,
+    numobs: np.ndarray,
+    nobs: np.ndarray,
+    reachable: np.ndarray,
+    target_type: np.ndarray,
+    type_names,
+    n_fibres_by_type: np.ndarray,
+    n_alloc_by_type: np.ndarray,
+) -> dict:
     """Per-class, per-spine-type and total yields (percent) with the counts behind them."""
     done = np.minimum(nobs, numobs)
 

@@ -1,4 +1,4 @@
-"""The ``echidna-sim`` command line. ``main(argv)`` takes its arguments, so tests drive it in-process.
+"""The ``echidna-sim`` command line; ``main(argv)`` takes its arguments, so tests drive it.
 
 Bad input of any kind prints one line ``echidna-sim: error: ...`` and exits with code 2.
 """
@@ -26,32 +26,65 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("allocate", help="allocate fibres to targets by simulated annealing")
     a.add_argument("--geometry", required=True, help="preset name or positioner TOML file")
     a.add_argument("--catalog", required=True, help="'poisson' or a FITS/ECSV/CSV catalogue")
-    a.add_argument("--field-deg", type=float, help="side of the square field, degrees "
-                   "(default: the preset's)")
+    a.add_argument(
+        "--field-deg", type=float, help="side of the square field, degrees (default: the preset's)"
+    )
     a.add_argument("--passes", type=int, help="number of passes (default: the preset's)")
     a.add_argument("--seed", type=int, required=True, help="random seed (non-negative integer)")
-    a.add_argument("--trials-per-sp", type=float, default=1e5,
-                   help="annealing trials per spine x pass (default 1e5, the paper's)")
-    a.add_argument("--beta-end", type=float,
-                   help="final 1/T of the linear schedule (default 10, or 20 with --reassign; "
-                   "see allocator.anneal)")
-    a.add_argument("--reassign", action="store_true",
-                   help="allow direct reassignment moves (paper footnote 2)")
-    a.add_argument("--no-quench", action="store_true",
-                   help="skip the final fill of fibres left parked by the schedule")
-    a.add_argument("--exact", action="store_true",
-                   help="also solve the exact optimum by MILP (small fields) and write the gap")
-    a.add_argument("--exact-time-limit-s", type=float, default=300.0,
-                   help="time limit of the MILP, seconds (default 300)")
+    a.add_argument(
+        "--trials-per-sp",
+        type=float,
+        default=1e5,
+        help="annealing trials per spine x pass (default 1e5, the paper's)",
+    )
+    a.add_argument(
+        "--beta-end",
+        type=float,
+        help="final 1/T of the linear schedule (default 10, or 20 with --reassign; "
+        "see allocator.anneal)",
+    )
+    a.add_argument(
+        "--reassign", action="store_true", help="allow direct reassignment moves (paper footnote 2)"
+    )
+    a.add_argument(
+        "--no-quench",
+        action="store_true",
+        help="skip the final fill of fibres left parked by the schedule",
+    )
+    a.add_argument(
+        "--exact",
+        action="store_true",
+        help="also solve the exact optimum by MILP (small fields) and write the gap",
+    )
+    a.add_argument(
+        "--exact-time-limit-s",
+        type=float,
+        default=300.0,
+        help="time limit of the MILP, seconds (default 300)",
+    )
     a.add_argument("--disabled", help="file listing disabled spine indices (text, one per line)")
-    a.add_argument("--exclusion-reading", choices=("separation", "radius"), default="separation",
-                   help="the paper's exclusion radius as min separation, or as keep-out radius")
-    a.add_argument("--error-fraction", type=float,
-                   help="maximum move error e as a fraction of the move (default: the preset's)")
-    a.add_argument("--dither", choices=("none", "r2", "random"),
-                   help="home dither scheme between passes (default: the preset's)")
-    a.add_argument("--tilt-weight", choices=("none", "quadratic", "half-quadratic"),
-                   default="none", help="tilt term of the merit (paper section 6)")
+    a.add_argument(
+        "--exclusion-reading",
+        choices=("separation", "radius"),
+        default="separation",
+        help="the paper's exclusion radius as min separation, or as keep-out radius",
+    )
+    a.add_argument(
+        "--error-fraction",
+        type=float,
+        help="maximum move error e as a fraction of the move (default: the preset's)",
+    )
+    a.add_argument(
+        "--dither",
+        choices=("none", "r2", "random"),
+        help="home dither scheme between passes (default: the preset's)",
+    )
+    a.add_argument(
+        "--tilt-weight",
+        choices=("none", "quadratic", "half-quadratic"),
+        default="none",
+        help="tilt term of the merit (paper section 6)",
+    )
     a.add_argument("--no-progress", action="store_true", help="no progress bar")
     a.add_argument("--out", required=True, help="output folder")
 
@@ -93,14 +126,23 @@ def _allocate(args) -> int:
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out} exists and is not a folder")
     cfg = AllocationConfig(
-        geometry=args.geometry, catalog=args.catalog, field_deg=args.field_deg,
-        passes=args.passes, seed=args.seed,
-        anneal=AnnealSettings(trials_per_sp=args.trials_per_sp, beta_end=args.beta_end,
-                              reassign=args.reassign, quench=not args.no_quench),
-        merit=MeritModel(tilt_weight=args.tilt_weight), exact=args.exact,
+        geometry=args.geometry,
+        catalog=args.catalog,
+        field_deg=args.field_deg,
+        passes=args.passes,
+        seed=args.seed,
+        anneal=AnnealSettings(
+            trials_per_sp=args.trials_per_sp,
+            beta_end=args.beta_end,
+            reassign=args.reassign,
+            quench=not args.no_quench,
+        ),
+        merit=MeritModel(tilt_weight=args.tilt_weight),
+        exact=args.exact,
         exact_time_limit_s=args.exact_time_limit_s,
         disabled=_read_disabled(args.disabled) if args.disabled else (),
-        exclusion_reading=args.exclusion_reading, error_fraction=args.error_fraction,
+        exclusion_reading=args.exclusion_reading,
+        error_fraction=args.error_fraction,
         dither=args.dither,
     )
     run = run_allocation(cfg, progress=not args.no_progress)
@@ -112,24 +154,32 @@ def _allocate(args) -> int:
 def format_yields(run) -> str:
     """The yield table printed after an allocation."""
     y, b = run.yields, run.bounds
-    lines = [f"{run.config.geometry}: {run.homes.n_spines} spines x {run.homes.n_passes} passes, "
-             f"{run.catalog.n_targets} targets, {run.candidates.n} candidates, "
-             f"{run.conflicts.a.size} conflict pairs",
-             f"{'class':<16}{'targets':>9}{'obs wanted':>12}{'obs made':>10}{'yield %':>9}"]
+    lines = [
+        f"{run.config.geometry}: {run.homes.n_spines} spines x {run.homes.n_passes} passes, "
+        f"{run.catalog.n_targets} targets, {run.candidates.n} candidates, "
+        f"{run.conflicts.a.size} conflict pairs",
+        f"{'class':<16}{'targets':>9}{'obs wanted':>12}{'obs made':>10}{'yield %':>9}",
+    ]
     rows = list(y["by_class"].items()) + [("TOTAL", y["total"])]
     for name, r in rows:
-        lines.append(f"{name:<16}{r['targets']:>9}{r['observations_desired']:>12}"
-                     f"{r['observations_made']:>10}{r['target_yield_pct']:>9.2f}")
+        lines.append(
+            f"{name:<16}{r['targets']:>9}{r['observations_desired']:>12}"
+            f"{r['observations_made']:>10}{r['target_yield_pct']:>9.2f}"
+        )
     for name, r in y["by_spine_type"].items():
         lines.append(f"fibre yield {name}: {r['fibre_yield_pct']:.2f}% of {r['fibres']} fibres")
     lines.append(f"unreachable targets: {y['total']['unreachable_targets']}")
-    lines.append(f"upper bound (max-flow{', LP' if 'lp' in b else ''}): "
-                 f"{b['upper_bound_target_yield_pct']:.2f}%")
+    lines.append(
+        f"upper bound (max-flow{', LP' if 'lp' in b else ''}): "
+        f"{b['upper_bound_target_yield_pct']:.2f}%"
+    )
     if "exact" in b:
         ex = b["exact"]
         state = "optimal" if ex["optimal"] else f"not proven optimal ({ex['status']})"
-        lines.append(f"exact optimum (MILP, {state}): {ex['target_yield_pct']:.2f}%; annealing "
-                     f"is {ex['gap_relative_pct']:.2f}% below it")
+        lines.append(
+            f"exact optimum (MILP, {state}): {ex['target_yield_pct']:.2f}%; annealing "
+            f"is {ex['gap_relative_pct']:.2f}% below it"
+        )
     r = run.result
     lines.append(f"annealing: {r.n_trials:.3g} trials, {r.trials_per_second / 1e6:.1f} M trials/s")
     return "\n".join(lines)
@@ -138,13 +188,25 @@ def format_yields(run) -> str:
 def _presets(args) -> int:
     from allocator import load_positioner, preset_names
 
-    keys = ("kind", "pitch_mm", "patrol_radius_mm", "exclusion_mm", "spine_length_mm", "passes",
-            "field_deg", "move_error_fraction", "dither")
+    keys = (
+        "kind",
+        "pitch_mm",
+        "patrol_radius_mm",
+        "exclusion_mm",
+        "spine_length_mm",
+        "passes",
+        "field_deg",
+        "move_error_fraction",
+        "dither",
+    )
     print(f"{'preset':<16}" + "".join(f"{k:>20}" for k in keys) + f"{'spine types':>22}")
     for name in preset_names():
         pos = load_positioner(name)
-        types = ":".join(f"{t.name}" for t in pos.spine_types) + " = " + ":".join(
-            f"{t.weight:g}" for t in pos.spine_types)
+        types = (
+            ":".join(f"{t.name}" for t in pos.spine_types)
+            + " = "
+            + ":".join(f"{t.weight:g}" for t in pos.spine_types)
+        )
         print(f"{name:<16}" + "".join(f"{getattr(pos, k)!s:>20}" for k in keys) + f"{types:>22}")
         print(f"{'':<16}{pos.description}")
     return 0

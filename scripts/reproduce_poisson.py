@@ -30,26 +30,27 @@ TOLERANCE = {"total": 0.7, "LR": 0.7, "HR": 1.5}
 
 # Alternative readings per preset: (name, changes to AllocationConfig / AnnealSettings)
 READINGS = {
-    "desi-thetaphi": [("exclusion as keep-out radius (2 r apart)", {"exclusion_reading": "radius"}),
-                      ("no dither", {"dither": "none"})],
-    "desi-echidna": [("exclusion as keep-out radius (2 r apart)", {"exclusion_reading": "radius"}),
-                     ("no dither", {"dither": "none"}),
-                     ("schedule read literally: 1/T ends at 1/10", {"beta_end": 0.1}),
-                     ("literal schedule, no final quench", {"beta_end": 0.1, "quench": False})],
-    "despec-mohawk": [("exclusion as keep-out radius (2 r apart)",
-                       {"exclusion_reading": "radius"})],
-    "4most-echidna": [("HR on a sub-lattice, r2 dither", {"type_layout": "sublattice",
-                                                         "dither": "r2"}),
-                      ("HR on a sub-lattice, no dither", {"type_layout": "sublattice",
-                                                          "dither": "none"}),
-                      ("HR on every third line, r2 dither", {"type_layout": "stripes",
-                                                            "dither": "r2"}),
-                      ("HR on every third line, no dither", {"type_layout": "stripes",
-                                                             "dither": "none"}),
-                      ("HR spines placed at random, r2 dither", {"type_layout": "random",
-                                                                "dither": "r2"}),
-                      ("HR spines placed at random, no dither", {"type_layout": "random",
-                                                                "dither": "none"})],
+    "desi-thetaphi": [
+        ("exclusion as keep-out radius (2 r apart)", {"exclusion_reading": "radius"}),
+        ("no dither", {"dither": "none"}),
+    ],
+    "desi-echidna": [
+        ("exclusion as keep-out radius (2 r apart)", {"exclusion_reading": "radius"}),
+        ("no dither", {"dither": "none"}),
+        ("schedule read literally: 1/T ends at 1/10", {"beta_end": 0.1}),
+        ("literal schedule, no final quench", {"beta_end": 0.1, "quench": False}),
+    ],
+    "despec-mohawk": [
+        ("exclusion as keep-out radius (2 r apart)", {"exclusion_reading": "radius"})
+    ],
+    "4most-echidna": [
+        ("HR on a sub-lattice, r2 dither", {"type_layout": "sublattice", "dither": "r2"}),
+        ("HR on a sub-lattice, no dither", {"type_layout": "sublattice", "dither": "none"}),
+        ("HR on every third line, r2 dither", {"type_layout": "stripes", "dither": "r2"}),
+        ("HR on every third line, no dither", {"type_layout": "stripes", "dither": "none"}),
+        ("HR spines placed at random, r2 dither", {"type_layout": "random", "dither": "r2"}),
+        ("HR spines placed at random, no dither", {"type_layout": "random", "dither": "none"}),
+    ],
 }
 ANNEAL_KEYS = {"beta_end", "quench", "reassign"}
 
@@ -57,9 +58,15 @@ ANNEAL_KEYS = {"beta_end", "quench", "reassign"}
 def run_row(preset, field_deg, passes, seed, trials, changes):
     anneal_changes = {k: v for k, v in changes.items() if k in ANNEAL_KEYS}
     cfg_changes = {k: v for k, v in changes.items() if k not in ANNEAL_KEYS}
-    cfg = AllocationConfig(geometry=preset, catalog="poisson", field_deg=field_deg, passes=passes,
-                           seed=seed, anneal=AnnealSettings(trials_per_sp=trials,
-                                                            **anneal_changes), lp=False)
+    cfg = AllocationConfig(
+        geometry=preset,
+        catalog="poisson",
+        field_deg=field_deg,
+        passes=passes,
+        seed=seed,
+        anneal=AnnealSettings(trials_per_sp=trials, **anneal_changes),
+        lp=False,
+    )
     cfg = dataclasses.replace(cfg, **cfg_changes)
     t0 = time.perf_counter()
     run = run_allocation(cfg, progress=sys.stderr.isatty())
@@ -67,17 +74,24 @@ def run_row(preset, field_deg, passes, seed, trials, changes):
     ours = {"total": y["total"]["target_yield_pct"]}
     for name, r in y["by_spine_type"].items():
         ours[name] = r["target_yield_pct"]
-    return ours, {"spines": run.homes.n_spines, "targets": run.catalog.n_targets,
-                  "upper_bound_pct": run.bounds["upper_bound_target_yield_pct"],
-                  "seconds": time.perf_counter() - t0,
-                  "trials_per_second": run.result.trials_per_second}
+    return ours, {
+        "spines": run.homes.n_spines,
+        "targets": run.catalog.n_targets,
+        "upper_bound_pct": run.bounds["upper_bound_target_yield_pct"],
+        "seconds": time.perf_counter() - t0,
+        "trials_per_second": run.result.trials_per_second,
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--readings", action="store_true", help="also run the alternative readings")
-    ap.add_argument("--scale", type=float, default=1.0, help="field side as a fraction of the "
-                    "paper's (1 = the paper's sizes)")
+    ap.add_argument(
+        "--scale",
+        type=float,
+        default=1.0,
+        help="field side as a fraction of the paper's (1 = the paper's sizes)",
+    )
     ap.add_argument("--trials-per-sp", type=float, default=1e5)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--only", help="run only rows whose preset contains this text")
@@ -92,18 +106,35 @@ def main(argv=None) -> int:
         if args.readings:
             variants += READINGS.get(preset, [])
         for reading, changes in variants:
-            ours, info = run_row(preset, field_deg * args.scale, passes, args.seed,
-                                 args.trials_per_sp, changes)
+            ours, info = run_row(
+                preset, field_deg * args.scale, passes, args.seed, args.trials_per_sp, changes
+            )
             for key, value in paper.items():
                 diff = ours[key] - value
                 ok = abs(diff) <= TOLERANCE[key]
-                print(f"{label:<28}{reading:<44}{key:>6}{value:>8.2f}{ours[key]:>8.2f}"
-                      f"{diff:>+7.2f}  {'yes' if ok else 'NO'}", flush=True)
-                results.append({"row": label, "preset": preset, "reading": reading,
-                                "changes": changes, "key": key, "paper": value,
-                                "ours": ours[key], "diff": diff, "within": ok,
-                                "field_deg": field_deg * args.scale, "passes": passes,
-                                "trials_per_sp": args.trials_per_sp, "seed": args.seed, **info})
+                print(
+                    f"{label:<28}{reading:<44}{key:>6}{value:>8.2f}{ours[key]:>8.2f}"
+                    f"{diff:>+7.2f}  {'yes' if ok else 'NO'}",
+                    flush=True,
+                )
+                results.append(
+                    {
+                        "row": label,
+                        "preset": preset,
+                        "reading": reading,
+                        "changes": changes,
+                        "key": key,
+                        "paper": value,
+                        "ours": ours[key],
+                        "diff": diff,
+                        "within": ok,
+                        "field_deg": field_deg * args.scale,
+                        "passes": passes,
+                        "trials_per_sp": args.trials_per_sp,
+                        "seed": args.seed,
+                        **info,
+                    }
+                )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(results, fh, indent=2)

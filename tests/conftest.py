@@ -16,8 +16,9 @@ def segment_distance(p1, q1, p2, q2):
     c = np.einsum("ij,ij->i", d1, r)
     b = np.einsum("ij,ij->i", d1, d2)
     denom = a * e - b * b
-    s = np.where(denom > 1e-18, np.clip((b * f - c * e) / np.where(denom > 1e-18, denom, 1), 0, 1),
-                 0.0)
+    s = np.where(
+        denom > 1e-18, np.clip((b * f - c * e) / np.where(denom > 1e-18, denom, 1), 0, 1), 0.0
+    )
     t = (b * s + f) / e
     s = np.where(t < 0, np.clip(-c / a, 0, 1), np.where(t > 1, np.clip((b - c) / a, 0, 1), s))
     t = np.clip(t, 0, 1)
@@ -29,6 +30,12 @@ def segment_distance(p1, q1, p2, q2):
 @pytest.fixture(scope="session")
 def small_run():
     """A small DESI Echidna Poisson allocation shared by several tests."""
-    cfg = AllocationConfig(geometry="desi-echidna", catalog="poisson", field_deg=0.35, passes=3,
-                           seed=7, anneal=AnnealSettings(trials_per_sp=2e4))
+    cfg = AllocationConfig(
+        geometry="desi-echidna",
+        catalog="poisson",
+        field_deg=0.35,
+        passes=3,
+        seed=7,
+        anneal=AnnealSettings(trials_per_sp=2e4),
+    )
     return run_allocation(cfg)

@@ -7,8 +7,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
-from allocator import (AnnealSettings, MeritModel, build_candidates, build_conflicts, build_homes,
-                       load_positioner, poisson_catalog)
+from allocator import (
+    AnnealSettings,
+    MeritModel,
+    build_candidates,
+    build_conflicts,
+    build_homes,
+    load_positioner,
+    poisson_catalog,
+)
 from allocator._anneal_reference import anneal_reference
 from allocator.anneal import anneal, make_problem, rng_state
 from allocator.envelopes import envelopes_conflict
@@ -25,20 +32,35 @@ def _problem(geometry, field_deg, passes, seed, numobs_max=1, n_disabled=0, prio
     cat = dataclasses.replace(cat, numobs=numobs, priority=prio)
     merit = MeritModel()
     cands = build_candidates(pos, homes, cat, merit)
-    conf = build_conflicts(pos, homes, cat, cands, pos.min_separation_mm(),
-                           pos.move_error_fraction)
-    return pos, homes, cat, cands, conf, make_problem(cands, conf, cat.numobs, homes.disabled,
-                                                      merit)
+    conf = build_conflicts(pos, homes, cat, cands, pos.min_separation_mm(), pos.move_error_fraction)
+    return (
+        pos,
+        homes,
+        cat,
+        cands,
+        conf,
+        make_problem(cands, conf, cat.numobs, homes.disabled, merit),
+    )
 
 
 def _reference(prob, settings, seed):
     n_total = int(round(settings.trials_per_sp * prob.active.size))
     beta0 = 1.0 / (1000.0 * prob.active.size)
-    return anneal_reference(n_total, beta0, settings.final_beta, settings.reassign,
-                            prob.active.tolist(), prob.fibre_ptr.tolist(),
-                            prob.cand_target.tolist(), prob.cand_weight.tolist(),
-                            prob.numobs.tolist(), prob.conf_ptr.tolist(), prob.conf_idx.tolist(),
-                            prob.reobs.tolist(), rng_state(seed))
+    return anneal_reference(
+        n_total,
+        beta0,
+        settings.final_beta,
+        settings.reassign,
+        prob.active.tolist(),
+        prob.fibre_ptr.tolist(),
+        prob.cand_target.tolist(),
+        prob.cand_weight.tolist(),
+        prob.numobs.tolist(),
+        prob.conf_ptr.tolist(),
+        prob.conf_idx.tolist(),
+        prob.reobs.tolist(),
+        rng_state(seed),
+    )
 
 
 def test_kernel_equals_reference_plain_and_reassign():
@@ -49,8 +71,11 @@ def test_kernel_equals_reference_plain_and_reassign():
         choice, nobs, counts = _reference(prob, s, seed=11)
         assert res.choice.tolist() == choice
         assert res.nobs.tolist() == nobs
-        assert [res.counts["assignments"], res.counts["deassignments"],
-                res.counts["reassignments"]] == counts
+        assert [
+            res.counts["assignments"],
+            res.counts["deassignments"],
+            res.counts["reassignments"],
+        ] == counts
         assert sum(counts) > 1000  # the comparison exercised the schedule, not an empty run
 
 
@@ -92,8 +117,9 @@ def check_invariants(pos, homes, cat, cands, conf, res):
     if pos.is_spine:
         clearance = conf.envelope.clearance_mm
         for k in range(homes.n_passes):
-            target_of = {int(sp): cat.xy_mm[tt] for sp, tt in zip(s[p == k], t[p == k],
-                                                                  strict=True)}
+            target_of = {
+                int(sp): cat.xy_mm[tt] for sp, tt in zip(s[p == k], t[p == k], strict=True)
+            }
             pairs = cKDTree(homes.base_xy_mm).query_pairs(2.2 * pos.patrol_radius_mm + 2)
             for i, j in pairs:
                 if homes.disabled[i] and homes.disabled[j]:
@@ -101,19 +127,30 @@ def check_invariants(pos, homes, cat, cands, conf, res):
                 ti, tj = target_of.get(i), target_of.get(j)
                 if ti is None and tj is None:
                     continue
-                assert not envelopes_conflict(homes.home_xy_mm[k, i], ti, homes.home_xy_mm[k, j],
-                                              tj, pos.move_error_fraction, clearance)
+                assert not envelopes_conflict(
+                    homes.home_xy_mm[k, i],
+                    ti,
+                    homes.home_xy_mm[k, j],
+                    tj,
+                    pos.move_error_fraction,
+                    clearance,
+                )
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(geometry=st.sampled_from(["desi-echidna", "desi-thetaphi", "4most-echidna",
-                                 "despec-mohawk"]),
-       field=st.floats(0.12, 0.3), passes=st.integers(1, 3), seed=st.integers(0, 10_000),
-       numobs_max=st.integers(1, 3), n_disabled=st.integers(0, 3),
-       reassign=st.booleans())
+@given(
+    geometry=st.sampled_from(["desi-echidna", "desi-thetaphi", "4most-echidna", "despec-mohawk"]),
+    field=st.floats(0.12, 0.3),
+    passes=st.integers(1, 3),
+    seed=st.integers(0, 10_000),
+    numobs_max=st.integers(1, 3),
+    n_disabled=st.integers(0, 3),
+    reassign=st.booleans(),
+)
 def test_allocation_invariants(geometry, field, passes, seed, numobs_max, n_disabled, reassign):
-    pos, homes, cat, cands, conf, prob = _problem(geometry, field, passes, seed, numobs_max,
-                                                  n_disabled, priority=True)
+    pos, homes, cat, cands, conf, prob = _problem(
+        geometry, field, passes, seed, numobs_max, n_disabled, priority=True
+    )
     res = anneal(prob, AnnealSettings(trials_per_sp=300, reassign=reassign), seed)
     check_invariants(pos, homes, cat, cands, conf, res)
 
@@ -127,8 +164,9 @@ def test_invariant_check_can_fail():
     a, b = conf.a[real][0], conf.b[real][0]
     res.choice[cands.fibre[a]] = a
     res.choice[cands.fibre[b]] = b
-    res.nobs[:] = np.bincount(cands.target[res.choice[res.choice < cands.n]],
-                              minlength=cat.n_targets)
+    res.nobs[:] = np.bincount(
+        cands.target[res.choice[res.choice < cands.n]], minlength=cat.n_targets
+    )
     try:
         check_invariants(pos, homes, cat, cands, conf, res)
     except AssertionError:

@@ -9,9 +9,16 @@ from allocator.conflicts import Conflicts
 def _tiny():
     """Two spines, one pass, two targets: f0 -> T0 | T1, f1 -> T0; (f0 -> T1) and (f1 -> T0)
     conflict. Max-flow ignores the conflict (2), the LP halves it (1.5), the optimum is 1."""
-    cands = Candidates(pass_index=np.zeros(3, np.int16), spine=np.array([0, 0, 1], np.int32),
-                       target=np.array([0, 1, 0], np.int32), tilt=np.zeros(3),
-                       weight=np.ones(3), fibre_ptr=np.array([0, 2, 3]), n_spines=2, n_passes=1)
+    cands = Candidates(
+        pass_index=np.zeros(3, np.int16),
+        spine=np.array([0, 0, 1], np.int32),
+        target=np.array([0, 1, 0], np.int32),
+        tilt=np.zeros(3),
+        weight=np.ones(3),
+        fibre_ptr=np.array([0, 2, 3]),
+        n_spines=2,
+        n_passes=1,
+    )
     a, b = np.array([1]), np.array([2])
     n_nodes = 3 + 2
     ptr = np.zeros(n_nodes + 1, np.int64)
@@ -49,5 +56,6 @@ def test_bounds_bracket_the_annealing(small_run):
     parked = np.setdiff1d(np.arange(run.homes.n_spines * run.homes.n_passes), fib)
     on[run.candidates.n + parked] = True
     assert not np.any(on[run.conflicts.a] & on[run.conflicts.b])
-    assert np.all(np.bincount(run.candidates.target[x], minlength=run.catalog.n_targets)
-                  <= run.catalog.numobs)
+    assert np.all(
+        np.bincount(run.candidates.target[x], minlength=run.catalog.n_targets) <= run.catalog.numobs
+    )

@@ -35,15 +35,21 @@ def test_gnomonic_against_astropy_wcs():
 
 
 def _table(n=5, **over):
-    cols = {"TARGETID": np.arange(1, n + 1), "X_MM": np.linspace(-5, 5, n),
-            "Y_MM": np.zeros(n), "PRIORITY": np.ones(n), "NUMOBS": np.ones(n, int),
-            "CLASS": np.array(["ELG"] * n)}
+    cols = {
+        "TARGETID": np.arange(1, n + 1),
+        "X_MM": np.linspace(-5, 5, n),
+        "Y_MM": np.zeros(n),
+        "PRIORITY": np.ones(n),
+        "NUMOBS": np.ones(n, int),
+        "CLASS": np.array(["ELG"] * n),
+    }
     cols.update(over)
     return Table({k: v for k, v in cols.items() if v is not None})
 
 
-@pytest.mark.parametrize("suffix, fmt", [(".fits", "fits"), (".ecsv", "ascii.ecsv"),
-                                         (".csv", "ascii.csv")])
+@pytest.mark.parametrize(
+    "suffix, fmt", [(".fits", "fits"), (".ecsv", "ascii.ecsv"), (".csv", "ascii.csv")]
+)
 def test_read_each_format(tmp_path, suffix, fmt):
     path = tmp_path / f"cat{suffix}"
     _table().write(path, format=fmt)
@@ -63,15 +69,18 @@ def test_read_radec(tmp_path):
     assert cat.y_mm[1] == pytest.approx(expect, rel=1e-6)
 
 
-@pytest.mark.parametrize("over, message", [
-    ({"NUMOBS": None}, "missing column NUMOBS"),
-    ({"X_MM": None, "Y_MM": None}, "missing columns X_MM/Y_MM or RA/DEC"),
-    ({"X_MM": np.array([0, np.nan, 1, 2, 3.0])}, "column X_MM row 1 is not finite"),
-    ({"Y_MM": np.array([0, 1, np.inf, 2, 3.0])}, "column Y_MM row 2 is not finite"),
-    ({"TARGETID": np.array([1, 2, 2, 3, 4])}, "duplicate TARGETID 2"),
-    ({"NUMOBS": np.array([1, 0, 1, 1, 1])}, "NUMOBS row 1 must be an integer >= 1"),
-    ({"PRIORITY": np.array([1, 1, -1, 1, 1.0])}, "PRIORITY row 2 must be > 0"),
-])
+@pytest.mark.parametrize(
+    "over, message",
+    [
+        ({"NUMOBS": None}, "missing column NUMOBS"),
+        ({"X_MM": None, "Y_MM": None}, "missing columns X_MM/Y_MM or RA/DEC"),
+        ({"X_MM": np.array([0, np.nan, 1, 2, 3.0])}, "column X_MM row 1 is not finite"),
+        ({"Y_MM": np.array([0, 1, np.inf, 2, 3.0])}, "column Y_MM row 2 is not finite"),
+        ({"TARGETID": np.array([1, 2, 2, 3, 4])}, "duplicate TARGETID 2"),
+        ({"NUMOBS": np.array([1, 0, 1, 1, 1])}, "NUMOBS row 1 must be an integer >= 1"),
+        ({"PRIORITY": np.array([1, 1, -1, 1, 1.0])}, "PRIORITY row 2 must be > 0"),
+    ],
+)
 def test_bad_catalogues_are_named(tmp_path, over, message):
     path = tmp_path / "bad.fits"
     _table(**over).write(path)

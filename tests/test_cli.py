@@ -9,8 +9,22 @@ from astropy.table import Table
 from allocator.outputs import SCHEMAS
 from echidna_sim.cli import main
 
-SMALL = ["allocate", "--geometry", "desi-echidna", "--catalog", "poisson", "--field-deg", "0.3",
-         "--passes", "2", "--seed", "3", "--trials-per-sp", "3000", "--no-progress"]
+SMALL = [
+    "allocate",
+    "--geometry",
+    "desi-echidna",
+    "--catalog",
+    "poisson",
+    "--field-deg",
+    "0.3",
+    "--passes",
+    "2",
+    "--seed",
+    "3",
+    "--trials-per-sp",
+    "3000",
+    "--no-progress",
+]
 
 
 @pytest.fixture(scope="module")
@@ -35,8 +49,15 @@ def test_outputs_and_columns(out_dirs):
     conf = np.load(a / "conflicts.npz")
     assert conf["a"].size == conf["b"].size > 0 and np.all(conf["a"] < conf["b"])
     s = json.loads((a / "summary.json").read_text())
-    for key in ("parameters", "constraints", "yields", "bounds", "annealing", "timings_s",
-                "versions"):
+    for key in (
+        "parameters",
+        "constraints",
+        "yields",
+        "bounds",
+        "annealing",
+        "timings_s",
+        "versions",
+    ):
         assert key in s
     assert s["parameters"]["seed"] == 3
     assert s["constraints"]["min_target_separation_mm"] == 0.625
@@ -52,13 +73,34 @@ def test_same_seed_same_bytes(out_dirs):
 
 
 def test_unreachable_targets_are_counted_not_errors(tmp_path):
-    t = Table({"TARGETID": [1, 2, 3], "X_MM": [0.0, 1.0, 5000.0], "Y_MM": [0.0, 0.0, 0.0],
-               "NUMOBS": [1, 1, 1]})
+    t = Table(
+        {
+            "TARGETID": [1, 2, 3],
+            "X_MM": [0.0, 1.0, 5000.0],
+            "Y_MM": [0.0, 0.0, 0.0],
+            "NUMOBS": [1, 1, 1],
+        }
+    )
     t.write(tmp_path / "c.ecsv")
     out = tmp_path / "o"
-    args = ["allocate", "--geometry", "desi-echidna", "--catalog", str(tmp_path / "c.ecsv"),
-            "--field-deg", "0.2", "--passes", "1", "--seed", "0", "--trials-per-sp", "100",
-            "--no-progress", "--out", str(out)]
+    args = [
+        "allocate",
+        "--geometry",
+        "desi-echidna",
+        "--catalog",
+        str(tmp_path / "c.ecsv"),
+        "--field-deg",
+        "0.2",
+        "--passes",
+        "1",
+        "--seed",
+        "0",
+        "--trials-per-sp",
+        "100",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["yields"]["total"]["unreachable_targets"] == 1
@@ -71,15 +113,30 @@ def _bad_toml(tmp_path, text):
     return str(p)
 
 
-BASE_TOML = ('kind = "spine"\npitch_mm = 8.0\npatrol_radius_mm = 8.0\n'
-             'plate_scale_mm_per_arcsec = 0.06\n')
+BASE_TOML = (
+    'kind = "spine"\npitch_mm = 8.0\npatrol_radius_mm = 8.0\nplate_scale_mm_per_arcsec = 0.06\n'
+)
 
 
-@pytest.mark.parametrize("case", [
-    "unknown-preset", "malformed-toml", "negative-pitch", "exclusion-too-big", "unknown-key",
-    "missing-columns", "nan-coordinates", "duplicate-id", "numobs-zero", "no-file", "bad-field",
-    "bad-seed", "bad-disabled", "disabled-out-of-range",
-])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "unknown-preset",
+        "malformed-toml",
+        "negative-pitch",
+        "exclusion-too-big",
+        "unknown-key",
+        "missing-columns",
+        "nan-coordinates",
+        "duplicate-id",
+        "numobs-zero",
+        "no-file",
+        "bad-field",
+        "bad-seed",
+        "bad-disabled",
+        "disabled-out-of-range",
+    ],
+)
 def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case):
     geometry, catalog, extra = "desi-echidna", "poisson", []
     tab = {"TARGETID": [1, 2], "X_MM": [0.0, 1.0], "Y_MM": [0.0, 1.0], "NUMOBS": [1, 1]}
@@ -88,8 +145,9 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case):
     elif case == "malformed-toml":
         geometry = _bad_toml(tmp_path, "pitch_mm = = 1\n")
     elif case == "negative-pitch":
-        geometry = _bad_toml(tmp_path, BASE_TOML.replace("8.0\npatrol", "-8.0\npatrol")
-                             + "exclusion_mm = 0.5\n")
+        geometry = _bad_toml(
+            tmp_path, BASE_TOML.replace("8.0\npatrol", "-8.0\npatrol") + "exclusion_mm = 0.5\n"
+        )
     elif case == "exclusion-too-big":
         geometry = _bad_toml(tmp_path, BASE_TOML + "exclusion_mm = 8.0\n")
     elif case == "unknown-key":
@@ -115,9 +173,24 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case):
         (tmp_path / "dis.txt").write_text("3\nfive\n" if case == "bad-disabled" else "99999\n")
         extra = ["--disabled", str(tmp_path / "dis.txt")]
     out = tmp_path / "out"
-    argv = ["allocate", "--geometry", geometry, "--catalog", catalog, "--field-deg", "0.2",
-            "--passes", "1", "--seed", "1", "--trials-per-sp", "10", "--no-progress",
-            "--out", str(out)] + extra
+    argv = [
+        "allocate",
+        "--geometry",
+        geometry,
+        "--catalog",
+        catalog,
+        "--field-deg",
+        "0.2",
+        "--passes",
+        "1",
+        "--seed",
+        "1",
+        "--trials-per-sp",
+        "10",
+        "--no-progress",
+        "--out",
+        str(out),
+    ] + extra
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("echidna-sim: error: ") and "\n" not in err
@@ -128,6 +201,5 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case):
 def test_presets_lists_every_preset(capsys):
     assert main(["presets"]) == 0
     text = capsys.readouterr().out
-    for name in ("desi-thetaphi", "desi-echidna", "despec-mohawk", "4most-echidna",
-                 "4most-aesop"):
+    for name in ("desi-thetaphi", "desi-echidna", "despec-mohawk", "4most-echidna", "4most-aesop"):
         assert name in text

@@ -33,8 +33,12 @@ def test_hull_distance_matches_sampled_hulls():
         cx, cy = rng.uniform(-6, 6, n), rng.uniform(-6, 6, n)
         r = rng.uniform(0, 3, n) * (rng.random(n) < 0.8)
         r[0] = max(r[0], 0.1)  # keep the sampled hull two-dimensional
-        pts = np.concatenate([np.column_stack([x + rr * np.cos(ang), y + rr * np.sin(ang)])
-                              for x, y, rr in zip(cx, cy, r, strict=True)])
+        pts = np.concatenate(
+            [
+                np.column_stack([x + rr * np.cos(ang), y + rr * np.sin(ang)])
+                for x, y, rr in zip(cx, cy, r, strict=True)
+            ]
+        )
         exact = hull_of_discs_distance(cx, cy, r, n)
         assert exact == pytest.approx(_polygon_signed_distance(pts), abs=3e-6 * (1 + r.max()))
 

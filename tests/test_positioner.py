@@ -19,14 +19,21 @@ def test_presets_load_and_validate(name):
 def test_paper_values():
     desi = load_positioner("desi-echidna")
     assert (desi.pitch_mm, desi.patrol_radius_mm, desi.exclusion_mm, desi.passes) == (
-        10.4, 10.4, 0.625, 5)
+        10.4,
+        10.4,
+        0.625,
+        5,
+    )
     tp = load_positioner("desi-thetaphi")
     assert (tp.kind, tp.patrol_radius_mm, tp.exclusion_mm) == ("thetaphi", 6.0, 2.25)
     four = load_positioner("4most-echidna")
     assert [t.weight for t in four.spine_types] == [2.0, 1.0]
     aesop = load_positioner("4most-aesop")
     assert (aesop.pitch_mm, aesop.patrol_radius_mm, aesop.plate_scale_mm_per_arcsec) == (
-        9.542, 11.5, 0.0594)
+        9.542,
+        11.5,
+        0.0594,
+    )
 
 
 def _write(tmp_path, text):
@@ -49,14 +56,17 @@ def test_user_toml_works_like_a_preset(tmp_path):
     assert pos.pitch_mm == 8.0 and pos.passes == 2 and pos.name == "mine"
 
 
-@pytest.mark.parametrize("change, message", [
-    ("pitch_mm = -8.0", "pitch_mm must be a positive number"),
-    ("exclusion_mm = 9.0", "exclusion_mm (9.0) must be smaller than pitch_mm"),
-    ("colour = 3", "unknown key(s) colour"),
-    ("kind = \"hexapod\"", "kind must be one of"),
-    ("pitch_mm = \"eight\"", "pitch_mm must be a number"),
-    ("passes = 0", "passes must be an integer"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        ("pitch_mm = -8.0", "pitch_mm must be a positive number"),
+        ("exclusion_mm = 9.0", "exclusion_mm (9.0) must be smaller than pitch_mm"),
+        ("colour = 3", "unknown key(s) colour"),
+        ('kind = "hexapod"', "kind must be one of"),
+        ('pitch_mm = "eight"', "pitch_mm must be a number"),
+        ("passes = 0", "passes must be an integer"),
+    ],
+)
 def test_bad_toml_is_named(tmp_path, change, message):
     key = change.split("=")[0].strip()
     lines = [ln for ln in GOOD.splitlines() if not ln.startswith(key + " ")]
