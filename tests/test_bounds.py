@@ -59,3 +59,24 @@ def test_bounds_bracket_the_annealing(small_run):
     assert np.all(
         np.bincount(run.candidates.target[x], minlength=run.catalog.n_targets) <= run.catalog.numobs
     )
+
+
+def test_reassign_annealing_within_one_percent_of_the_optimum():
+    """The issue's promise on small fields, with direct reassignment (footnote 2)."""
+    from allocator import AllocationConfig, AnnealSettings, run_allocation
+
+    for seed in (7, 8):
+        run = run_allocation(
+            AllocationConfig(
+                geometry="desi-echidna",
+                catalog="poisson",
+                field_deg=0.35,
+                passes=3,
+                seed=seed,
+                anneal=AnnealSettings(trials_per_sp=1e5, reassign=True),
+                exact=True,
+            )
+        )
+        ex = run.bounds["exact"]
+        assert ex["optimal"]
+        assert ex["gap_relative_pct"] <= 1.0
