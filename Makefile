@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	rm -rf $(DEMO_OUT)
-	$(BIN)/echidna-sim allocate --geometry desi-echidna --catalog poisson --field-deg 0.6 \
+	$(BIN)/echidna-sim allocate --geometry desi-echidna --catalog poisson --field-deg 0.4 \
 		--passes 5 --seed 1 --exact --out $(DEMO_OUT)/allocation
 
 test: $(STAMP)
