@@ -131,6 +131,8 @@ def anneal(
     n_cand = prob.cand_target.size
     sp = max(int(prob.active.size), 1)
     n_total = max(int(round(settings.trials_per_sp * sp)), 1)
+    if n_total >= 2**62:
+        raise InputError(f"--trials-per-sp {settings.trials_per_sp:g} gives too many trials")
     beta0, beta1 = 1.0 / (1000.0 * sp), settings.final_beta
     choice = np.empty(n_fibres, dtype=np.int64)
     blocked = np.zeros(prob.conf_ptr.size - 1, dtype=np.int32)

@@ -6,7 +6,7 @@ All three count observations (the yield's numerator), the quantity a design is c
   keeps one target per fibre, one fibre per target and pass, and NUMOBS; drops (b) and (c).
 * LP relaxation of the full problem (HiGHS through scipy): x_c in [0, 1] per candidate,
   sum over a fibre <= 1, sum over a target <= NUMOBS, x_a + x_b <= 1 for every conflicting pair,
-  and x_c <= sum of the candidates of spine g when c conflicts with g parked at home (g must move
+  and x_c <= sum of the candidates of fibre g when c conflicts with g parked at home (g must move
   away; a disabled g forbids c).
 * the same as a MILP with binary x: the exact optimum, for fields small enough to solve.
 """
@@ -71,7 +71,7 @@ def constraint_matrix(cands: Candidates, conf: Conflicts, numobs: np.ndarray):
     vals += [np.ones(pa.size), np.ones(pa.size)]
     upper.append(np.ones(pa.size))
     r0 += pa.size
-    # candidate c against parked spine g (node n + g): x_c - sum_{c' of g} x_c' <= 0
+    # candidate c against parked fibre g (node n + g): x_c - sum_{c' of g} x_c' <= 0
     pc, pg = conf.a[~real], conf.b[~real] - n
     counts = np.diff(cands.fibre_ptr)
     x_upper = np.ones(n)

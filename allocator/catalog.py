@@ -21,6 +21,7 @@ from .positioner import Positioner
 
 __all__ = ["Catalog", "poisson_catalog", "read_catalog", "gnomonic_mm"]
 
+MAX_NUMOBS = 10_000
 _FORMATS = {
     ".fits": "fits",
     ".fit": "fits",
@@ -85,7 +86,7 @@ def gnomonic_mm(ra_deg, dec_deg, ra0_deg, dec0_deg, plate_scale_mm_per_arcsec):
     ra, dec = np.radians(ra_deg), np.radians(dec_deg)
     ra0, dec0 = np.radians(ra0_deg), np.radians(dec0_deg)
     cos_c = np.sin(dec0) * np.sin(dec) + np.cos(dec0) * np.cos(dec) * np.cos(ra - ra0)
-    if np.any(cos_c <= 1e-6):
+    if not np.all(cos_c > 1e-6):  # NaN too (an undefined centre)
         raise InputError("RA/DEC: a target lies 90 deg or more from the field centre")
     xi = np.cos(dec) * np.sin(ra - ra0) / cos_c
     eta = (np.cos(dec0) * np.sin(dec) - np.sin(dec0) * np.cos(dec) * np.cos(ra - ra0)) / cos_c
@@ -118,13 +119,15 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
         col = tab[cols[name]]
         if (
             hasattr(col, "mask")
-            and np.issubdtype(np.dtype(dtype), np.floating)
+            and (dtype is None or np.issubdtype(np.dtype(dtype), np.floating))
             and col.dtype.kind == "f"
         ):
             col = np.ma.filled(col, np.nan)  # FITS readers mask NaN: report it as not finite
         if hasattr(col, "mask") and np.any(np.ma.getmaskarray(col)):
             row = int(np.flatnonzero(np.ma.getmaskarray(col))[0])
             raise InputError(f"{where}: column {name} row {row} is empty")
+        if dtype is None:
+            return np.asarray(col)
         try:
             return np.asarray(col, dtype=dtype)
         except (ValueError, TypeError):
@@ -134,11 +137,7 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
 
     if len(tab) == 0:
         raise InputError(f"{where}: catalogue has no rows")
-    tid = column("TARGETID", np.float64)
-    _finite(where, "TARGETID", tid)
-    if np.any(tid != np.round(tid)):
-        raise InputError(f"{where}: TARGETID must be integers")
-    tid = tid.astype(np.int64)
+    tid = _integer_column(where, "TARGETID", column("TARGETID", None))
     uniq, counts = np.unique(tid, return_counts=True)
     if np.any(counts > 1):
         raise InputError(f"{where}: duplicate TARGETID {uniq[counts > 1][0]}")
@@ -156,16 +155,20 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
         x, y = gnomonic_mm(ra, dec, ra0, dec0, pos.plate_scale_mm_per_arcsec)
     else:
         raise InputError(f"{where}: missing columns X_MM/Y_MM or RA/DEC")
-    numobs = column("NUMOBS", np.float64)
-    _finite(where, "NUMOBS", numobs)
-    if np.any(numobs < 1) or np.any(numobs != np.round(numobs)):
-        row = int(np.flatnonzero((numobs < 1) | (numobs != np.round(numobs)))[0])
-        raise InputError(f"{where}: NUMOBS row {row} must be an integer >= 1, got {numobs[row]}")
+    numobs = _integer_column(where, "NUMOBS", column("NUMOBS", None))
+    bad = (numobs < 1) | (numobs > MAX_NUMOBS)
+    if np.any(bad):
+        row = int(np.argmax(bad))
+        raise InputError(
+            f"{where}: NUMOBS row {row} must be an integer from 1 to {MAX_NUMOBS}, "
+            f"got {numobs[row]}"
+        )
     priority = column("PRIORITY", np.float64, default=1.0)
     _finite(where, "PRIORITY", priority)
     if np.any(priority <= 0):
         raise InputError(f"{where}: PRIORITY row {int(np.argmax(priority <= 0))} must be > 0")
     cls = column("CLASS", str, default="TARGET").astype(str)
+    _ascii(where, "CLASS", cls)
     ttype = _target_types(where, cols, tab, pos)
     return Catalog(
         tid,
@@ -179,6 +182,31 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
     )
 
 
+def _integer_column(where, name, values):
+    """An integer column as int64, exactly (survey TARGETIDs exceed 2**53)."""
+    values = np.asarray(values)
+    if values.dtype.kind in "iu":
+        if values.dtype.kind == "u" and values.size and values.max() > np.iinfo(np.int64).max:
+            raise InputError(f"{where}: {name} exceeds the int64 range")
+        return values.astype(np.int64)
+    try:
+        as_float = values.astype(np.float64)
+    except (ValueError, TypeError):
+        raise InputError(f"{where}: column {name} must hold integers") from None
+    _finite(where, name, as_float)
+    bad = (as_float != np.round(as_float)) | (np.abs(as_float) > 2.0**53)
+    if np.any(bad):
+        row = int(np.argmax(bad))
+        raise InputError(f"{where}: {name} row {row} must be an integer, got {values[row]}")
+    return as_float.astype(np.int64)
+
+
+def _ascii(where, name, values):
+    for i, v in enumerate(values):
+        if not str(v).isascii():
+            raise InputError(f"{where}: {name} row {i} is not plain ASCII (FITS needs it)")
+
+
 def _finite(where, name, values):
     bad = ~np.isfinite(values)
     if np.any(bad):
@@ -188,12 +216,19 @@ def _finite(where, name, values):
 def _field_centre(meta, ra, dec):
     keys = {k.upper(): k for k in meta}
     if "RA_CEN" in keys and "DEC_CEN" in keys:
-        return float(meta[keys["RA_CEN"]]), float(meta[keys["DEC_CEN"]])
+        try:
+            ra0, dec0 = float(meta[keys["RA_CEN"]]), float(meta[keys["DEC_CEN"]])
+        except (TypeError, ValueError):
+            raise InputError("RA_CEN/DEC_CEN metadata must be numbers (degrees)") from None
+        if not (np.isfinite(ra0) and np.isfinite(dec0) and abs(dec0) <= 90):
+            raise InputError("RA_CEN/DEC_CEN metadata must be finite, |DEC_CEN| <= 90")
+        return ra0, dec0
     r, d = np.radians(ra), np.radians(dec)
     v = np.array([np.sum(np.cos(d) * np.cos(r)), np.sum(np.cos(d) * np.sin(r)), np.sum(np.sin(d))])
-    return float(np.degrees(np.arctan2(v[1], v[0]))), float(
-        np.degrees(np.arcsin(v[2] / np.linalg.norm(v)))
-    )
+    norm = np.linalg.norm(v)
+    if not norm > 1e-9 * ra.size:
+        raise InputError("RA/DEC: targets have no mean direction; give RA_CEN/DEC_CEN metadata")
+    return float(np.degrees(np.arctan2(v[1], v[0]))), float(np.degrees(np.arcsin(v[2] / norm)))
 
 
 def _target_types(where, cols, tab, pos: Positioner) -> np.ndarray:

@@ -20,6 +20,7 @@ from ._envelope_kernels import envelope_conflict_pairs
 from .candidates import Candidates
 from .catalog import Catalog
 from .envelopes import EnvelopeModel, candidate_regions, parked_regions
+from .errors import InputError
 from .lattice import Homes
 from .positioner import Positioner
 
@@ -90,6 +91,11 @@ def _envelope(
     reach = np.hypot(*(cbnd[:, :, :2] - home[:, None, :]).transpose(2, 0, 1)) + cbnd[:, :, 2]
     offset = max(pos.patrol_radius_mm, float(reach.max()))
     model = EnvelopeModel(e, pos.spine_length_mm, 0.5 * min_sep, pos.body_clearance_mm, offset)
+    if model.clearance_mm >= pos.pitch_mm:
+        raise InputError(
+            f"positioner {pos.name!r}: spine clearance {model.clearance_mm:.3f} mm is not smaller "
+            f"than the pitch {pos.pitch_mm} mm: parked neighbours would overlap"
+        )
     tree = cKDTree(homes.base_xy_mm)
     pairs = tree.query_pairs(2.0 * offset + model.clearance_mm, output_type="ndarray")
     pairs = pairs.astype(np.int64)

@@ -204,9 +204,26 @@ def write_allocation(run: AllocationRun, out_dir: str | Path) -> Path:
             park_fibre=run.conflicts.b[~real] - run.candidates.n,
         )
         with open(tmp / "summary.json", "w") as fh:
-            json.dump(summary_dict(run), fh, indent=2, sort_keys=False, default=_json_default)
+            json.dump(
+                _finite_json(summary_dict(run)),
+                fh,
+                indent=2,
+                default=_json_default,
+                allow_nan=False,
+            )
             fh.write("\n")
     return Path(out_dir)
+
+
+def _finite_json(obj):
+    """NaN and infinities become null: strict JSON readers reject them."""
+    if isinstance(obj, dict):
+        return {k: _finite_json(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_finite_json(v) for v in obj]
+    if isinstance(obj, float | np.floating) and not np.isfinite(obj):
+        return None
+    return obj
 
 
 def _json_default(obj):

@@ -35,7 +35,7 @@ class SpineType:
     weight: float
 
     def __post_init__(self):
-        if not self.name or not self.name.isidentifier():
+        if not self.name or not self.name.isidentifier() or not self.name.isascii():
             raise InputError(f"spine type name {self.name!r} must be a plain identifier")
         if not (self.weight > 0 and math.isfinite(self.weight)):
             raise InputError(f"spine type {self.name}: weight must be positive, got {self.weight}")
@@ -202,11 +202,21 @@ def positioner_from_dict(raw: dict, name: str, source: str = "<dict>") -> Positi
                 extra = set(t) - {"name", "weight"}
                 if extra:
                     raise InputError(f"spine_types: unknown key(s) {', '.join(sorted(extra))}")
+            for t in types:
+                w = t.get("weight", 1.0)
+                if isinstance(w, bool) or not isinstance(w, int | float):
+                    raise InputError(f"spine_types: weight must be a number, got {w!r}")
             kwargs["spine_types"] = tuple(
                 SpineType(str(t.get("name", "")), float(t.get("weight", 1.0))) for t in types
             )
         if "disabled" in kwargs:
+            if not isinstance(kwargs["disabled"], list) or any(
+                isinstance(i, bool) or not isinstance(i, int) for i in kwargs["disabled"]
+            ):
+                raise InputError("disabled must be an array of spine indices")
             kwargs["disabled"] = tuple(kwargs["disabled"])
+        if "passes" in kwargs and isinstance(kwargs["passes"], bool):
+            raise InputError("passes must be an integer")
         for key in (
             "pitch_mm",
             "patrol_radius_mm",

@@ -106,10 +106,26 @@ def _read_disabled(path: str) -> tuple[int, ...]:
                 value = int(token)
             except ValueError:
                 raise InputError(f"{path}: line {n}: {token!r} is not a spine index") from None
-            if value < 0:
-                raise InputError(f"{path}: line {n}: spine index {value} is negative")
+            if not 0 <= value < 10**7:
+                raise InputError(f"{path}: line {n}: spine index {value} is out of range")
             out.append(value)
     return tuple(out)
+
+
+def check_out_dir(path: str) -> Path:
+    """An output folder that may be (re)written: new, empty, or holding an earlier run."""
+    out = Path(path).resolve()
+    if out == out.parent or not out.name:
+        raise InputError(f"--out {path}: give a folder of its own, not a root")
+    if out.exists():
+        if not out.is_dir():
+            raise InputError(f"--out {path} exists and is not a folder")
+        if any(out.iterdir()) and not (out / "summary.json").is_file():
+            raise InputError(
+                f"--out {path} is a non-empty folder that holds no earlier run; "
+                "refusing to replace it"
+            )
+    return out
 
 
 def _allocate(args) -> int:
@@ -122,9 +138,7 @@ def _allocate(args) -> int:
             raise InputError(f"--{name.replace('_', '-')} must be a positive number, got {value}")
     if args.error_fraction is not None and not args.error_fraction < 1:
         raise InputError("--error-fraction must be below 1")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out} exists and is not a folder")
+    out = check_out_dir(args.out)
     cfg = AllocationConfig(
         geometry=args.geometry,
         catalog=args.catalog,
@@ -221,6 +235,9 @@ def main(argv: list[str] | None = None) -> int:
         return _presets(args)
     except InputError as exc:
         print(f"echidna-sim: error: {exc}", file=sys.stderr)
+        return 2
+    except (OSError, UnicodeDecodeError) as exc:
+        print(f"echidna-sim: error: {exc}".splitlines()[0], file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("echidna-sim: interrupted", file=sys.stderr)

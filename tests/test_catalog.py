@@ -77,7 +77,7 @@ def test_read_radec(tmp_path):
         ({"X_MM": np.array([0, np.nan, 1, 2, 3.0])}, "column X_MM row 1 is not finite"),
         ({"Y_MM": np.array([0, 1, np.inf, 2, 3.0])}, "column Y_MM row 2 is not finite"),
         ({"TARGETID": np.array([1, 2, 2, 3, 4])}, "duplicate TARGETID 2"),
-        ({"NUMOBS": np.array([1, 0, 1, 1, 1])}, "NUMOBS row 1 must be an integer >= 1"),
+        ({"NUMOBS": np.array([1, 0, 1, 1, 1])}, "NUMOBS row 1 must be an integer from 1 to"),
         ({"PRIORITY": np.array([1, 1, -1, 1, 1.0])}, "PRIORITY row 2 must be > 0"),
     ],
 )
@@ -96,3 +96,44 @@ def test_multitype_needs_spine_type(tmp_path):
     _table(SPINE_TYPE=np.array(["LR", "HR", "LR", "XX", "LR"])).write(tmp_path / "d.fits")
     with pytest.raises(InputError, match="SPINE_TYPE row 3 is 'XX'"):
         read_catalog(tmp_path / "d.fits", load_positioner("4most-echidna"))
+
+
+def test_large_targetids_survive_exactly(tmp_path):
+    ids = np.array([39627745724400001, 39627745724400002], dtype=np.int64)
+    _table(
+        2,
+        TARGETID=ids,
+        X_MM=np.zeros(2),
+        Y_MM=np.zeros(2),
+        PRIORITY=np.ones(2),
+        NUMOBS=np.ones(2, int),
+        CLASS=np.array(["A", "B"]),
+    ).write(tmp_path / "c.fits")
+    cat = read_catalog(tmp_path / "c.fits", load_positioner("desi-echidna"))
+    assert cat.targetid.tolist() == ids.tolist()
+
+
+@pytest.mark.parametrize(
+    "over, message",
+    [
+        (
+            {"CLASS": np.array(["ELG", "QSO\u2013z", "ELG", "ELG", "ELG"])},
+            "CLASS row 1 is not plain",
+        ),
+        ({"NUMOBS": np.array([1, 1, 1, 10**9, 1])}, "NUMOBS row 3 must be an integer from 1 to"),
+        ({"TARGETID": np.array([1.0, 2.5, 3, 4, 5])}, "TARGETID row 1 must be an integer"),
+    ],
+)
+def test_more_bad_columns(tmp_path, over, message):
+    path = tmp_path / "bad.ecsv"
+    _table(**over).write(path)
+    with pytest.raises(InputError, match=message):
+        read_catalog(path, load_positioner("desi-echidna"))
+
+
+def test_radec_without_a_mean_direction(tmp_path):
+    Table({"TARGETID": [1, 2], "RA": [0.0, 180.0], "DEC": [0.0, 0.0], "NUMOBS": [1, 1]}).write(
+        tmp_path / "c.ecsv"
+    )
+    with pytest.raises(InputError, match="no mean direction"):
+        read_catalog(tmp_path / "c.ecsv", load_positioner("desi-echidna"))

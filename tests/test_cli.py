@@ -198,6 +198,16 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, capsys, case):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
 
 
+def test_out_never_replaces_a_foreign_folder(tmp_path, capsys):
+    mine = tmp_path / "documents"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("precious")
+    argv = SMALL[:-1] + ["--trials-per-sp", "10", "--no-progress", "--out", str(mine)]
+    assert main(argv) == 2
+    assert "refusing to replace it" in capsys.readouterr().err
+    assert (mine / "thesis.tex").read_text() == "precious"
+
+
 def test_presets_lists_every_preset(capsys):
     assert main(["presets"]) == 0
     text = capsys.readouterr().out

@@ -85,3 +85,15 @@ def test_malformed_toml(tmp_path):
 def test_unknown_preset():
     with pytest.raises(InputError, match="unknown positioner preset 'nope'"):
         load_positioner("nope")
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        ("disabled = [true]\n", "disabled must be an array of spine indices"),
+        ('[[spine_types]]\nname = "LR"\nweight = "x"\n', "weight must be a number"),
+    ],
+)
+def test_more_bad_toml(tmp_path, extra, message):
+    with pytest.raises(InputError, match=message):
+        load_positioner(_write(tmp_path, GOOD + extra))
