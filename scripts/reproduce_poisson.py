@@ -44,20 +44,42 @@ READINGS = {
         ("exclusion as keep-out radius (2 r apart)", {"exclusion_reading": "radius"})
     ],
     "4most-echidna": [
-        ("HR on a sub-lattice, r2 dither", {"type_layout": "sublattice", "dither": "r2"}),
-        ("HR on a sub-lattice, no dither", {"type_layout": "sublattice", "dither": "none"}),
-        ("HR on every third line, r2 dither", {"type_layout": "stripes", "dither": "r2"}),
-        ("HR on every third line, no dither", {"type_layout": "stripes", "dither": "none"}),
-        ("HR spines placed at random, r2 dither", {"type_layout": "random", "dither": "r2"}),
-        ("HR spines placed at random, no dither", {"type_layout": "random", "dither": "none"}),
+        ("pitch 9.4 mm (the figures' label), stripes", {"pitch_mm": 9.4}),
+        ("HR on a sub-lattice", {"type_layout": "sublattice"}),
+        ("HR spines placed at random", {"type_layout": "random"}),
+        ("stripes, r2 dither", {"dither": "r2"}),
+        (
+            "pitch 9.4 mm, sub-lattice, r2 dither",
+            {"pitch_mm": 9.4, "type_layout": "sublattice", "dither": "r2"},
+        ),
     ],
 }
 ANNEAL_KEYS = {"beta_end", "quench", "reassign"}
+POSITIONER_KEYS = {"pitch_mm"}  # readings that change the design itself
+
+
+def _variant_toml(preset, changes):
+    """A copy of a preset with some keys changed, as a user's TOML file."""
+    import tempfile
+    from importlib import resources
+
+    text = (resources.files("allocator") / "presets" / f"{preset}.toml").read_text()
+    lines = [ln for ln in text.splitlines() if ln.split("=")[0].strip() not in changes]
+    lines = [f"{k} = {v!r}" for k, v in changes.items()] + lines
+    folder = tempfile.mkdtemp(prefix="reading-")
+    path = f"{folder}/{preset}.toml"
+    with open(path, "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    return path
 
 
 def run_row(preset, field_deg, passes, seed, trials, changes):
     anneal_changes = {k: v for k, v in changes.items() if k in ANNEAL_KEYS}
-    cfg_changes = {k: v for k, v in changes.items() if k not in ANNEAL_KEYS}
+    pos_changes = {k: v for k, v in changes.items() if k in POSITIONER_KEYS}
+    cfg_changes = {k: v for k, v in changes.items() if k not in ANNEAL_KEYS | POSITIONER_KEYS}
+    if pos_changes:
+        geometry = _variant_toml(preset, pos_changes)
+        preset = str(geometry)
     cfg = AllocationConfig(
         geometry=preset,
         catalog="poisson",

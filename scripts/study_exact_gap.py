@@ -27,8 +27,10 @@ def main(argv=None) -> int:
     ap.add_argument("--trials-per-sp", type=float, default=1e5)
     ap.add_argument("--time-limit-s", type=float, default=600.0)
     args = ap.parse_args(argv)
-    print(f"{'field':>6}{'seed':>5}{'targets':>8}{'optimum':>8}{'paper SA':>9}{'gap %':>7}"
-          f"{'reassign':>9}{'gap %':>7}  MILP")
+    print(
+        f"{'field':>6}{'seed':>5}{'targets':>8}{'optimum':>8}{'paper SA':>9}{'gap %':>7}"
+        f"{'reassign':>9}{'gap %':>7}  MILP"
+    )
     gaps = {False: [], True: []}
     for field in args.fields:
         for seed in args.seeds:
@@ -37,15 +39,21 @@ def main(argv=None) -> int:
             best = ex["observations"]
             row = []
             for reassign in (False, True):
-                r = anneal(p.problem, AnnealSettings(trials_per_sp=args.trials_per_sp,
-                                                     reassign=reassign), seed)
+                r = anneal(
+                    p.problem,
+                    AnnealSettings(trials_per_sp=args.trials_per_sp, reassign=reassign),
+                    seed,
+                )
                 made = int(r.nobs.sum())
                 gap = 100.0 * (best - made) / best
                 gaps[reassign].append(gap)
                 row += [made, gap]
             state = "optimal" if ex["optimal"] else "time limit"
-            print(f"{field:>6}{seed:>5}{p.catalog.n_targets:>8}{best:>8}{row[0]:>9}{row[1]:>7.2f}"
-                  f"{row[2]:>9}{row[3]:>7.2f}  {state} {ex['seconds']:.0f}s", flush=True)
+            print(
+                f"{field:>6}{seed:>5}{p.catalog.n_targets:>8}{best:>8}{row[0]:>9}{row[1]:>7.2f}"
+                f"{row[2]:>9}{row[3]:>7.2f}  {state} {ex['seconds']:.0f}s",
+                flush=True,
+            )
     for reassign, name in ((False, "paper moves"), (True, "reassign")):
         g = gaps[reassign]
         print(f"{name}: gap to the optimum median {statistics.median(g):.2f}%, max {max(g):.2f}%")

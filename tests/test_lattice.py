@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -26,13 +28,28 @@ def test_dither_spreads_passes_over_one_cell():
     assert np.allclose(dither_offsets_mm("none", 3, 10.4), 0)
 
 
-def test_sublattice_types_are_two_to_one_and_never_adjacent():
-    pos = load_positioner("4most-echidna")
+def _hr(layout):
+    pos = dataclasses.replace(load_positioner("4most-echidna"), type_layout=layout)
     homes = build_homes(pos, 1.5, 1, np.random.default_rng(0))
     hr = homes.spine_type == homes.type_names.index("HR")
-    assert abs(hr.mean() - 1 / 3) < 0.02
     pairs = cKDTree(homes.base_xy_mm).query_pairs(pos.pitch_mm * 1.01, output_type="ndarray")
-    assert not np.any(hr[pairs[:, 0]] & hr[pairs[:, 1]])
+    return hr, hr[pairs[:, 0]] & hr[pairs[:, 1]], pos, homes
+
+
+def test_sublattice_types_are_two_to_one_and_never_adjacent():
+    hr, both, _, _ = _hr("sublattice")
+    assert abs(hr.mean() - 1 / 3) < 0.02
+    assert not np.any(both)
+
+
+def test_stripes_are_lines_three_rows_apart():
+    hr, both, pos, homes = _hr("stripes")
+    assert abs(hr.mean() - 1 / 3) < 0.02
+    # every HR spine has exactly two HR neighbours (its line), and lines lie 3 rows apart
+    d = cKDTree(homes.base_xy_mm[hr]).query(homes.base_xy_mm[hr], k=3)[0]
+    inner = np.all(np.abs(homes.base_xy_mm[hr]) < 0.5 * homes.field_mm - 2 * pos.pitch_mm, axis=1)
+    assert np.allclose(d[inner, 1:3], pos.pitch_mm)
+    assert np.any(both)
 
 
 def test_disabled_spines_are_marked():
