@@ -32,7 +32,8 @@ def main(argv=None) -> int:
         f"{args.preset} {args.field_deg} deg x {args.passes} passes: {p.homes.n_spines} spines, "
         f"{p.catalog.n_targets} targets; median over {args.seeds} annealing seeds"
     )
-    print(f"{'trials/sp':>10}{'paper moves %':>15}{'reassign %':>12}{'M trials/s':>12}")
+    print(f"{'trials/sp':>10}{'paper moves %':>15}{'M trials/s':>12}{'reassign %':>12}"
+          f"{'M trials/s':>12}")
     table = {}
     for budget in BUDGETS:
         row = {}
