@@ -25,6 +25,14 @@ TYPE_LAYOUTS = ("sublattice", "stripes", "random")
 # 'radius' reads it as the radius of each spine's keep-out disc (min separation 2 r). The choice
 # is measured against the paper's Tables (scripts/reproduce_poisson.py --readings).
 EXCLUSION_READINGS = ("separation", "radius")
+_POSITIVE_KEYS = (
+    "pitch_mm",
+    "patrol_radius_mm",
+    "exclusion_mm",
+    "plate_scale_mm_per_arcsec",
+    "spine_length_mm",
+    "field_deg",
+)
 
 
 @dataclass(frozen=True)
@@ -82,14 +90,7 @@ class Positioner:
         where = f"positioner {self.name!r}"
         if self.kind not in KINDS:
             raise InputError(f"{where}: kind must be one of {KINDS}, got {self.kind!r}")
-        for key in (
-            "pitch_mm",
-            "patrol_radius_mm",
-            "exclusion_mm",
-            "plate_scale_mm_per_arcsec",
-            "spine_length_mm",
-            "field_deg",
-        ):
+        for key in _POSITIVE_KEYS:
             value = getattr(self, key)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise InputError(f"{where}: {key} must be a positive number, got {value!r}")
@@ -217,16 +218,7 @@ def positioner_from_dict(raw: dict, name: str, source: str = "<dict>") -> Positi
             kwargs["disabled"] = tuple(kwargs["disabled"])
         if "passes" in kwargs and isinstance(kwargs["passes"], bool):
             raise InputError("passes must be an integer")
-        for key in (
-            "pitch_mm",
-            "patrol_radius_mm",
-            "exclusion_mm",
-            "plate_scale_mm_per_arcsec",
-            "spine_length_mm",
-            "body_clearance_mm",
-            "field_deg",
-            "move_error_fraction",
-        ):
+        for key in _POSITIVE_KEYS + ("body_clearance_mm", "move_error_fraction"):
             if key in kwargs:
                 if isinstance(kwargs[key], bool) or not isinstance(kwargs[key], int | float):
                     raise InputError(f"{key} must be a number, got {kwargs[key]!r}")

@@ -32,8 +32,10 @@ def main(argv=None) -> int:
         f"{args.preset} {args.field_deg} deg x {args.passes} passes: {p.homes.n_spines} spines, "
         f"{p.catalog.n_targets} targets; median over {args.seeds} annealing seeds"
     )
-    print(f"{'trials/sp':>10}{'paper moves %':>15}{'M trials/s':>12}{'reassign %':>12}"
-          f"{'M trials/s':>12}")
+    print(
+        f"{'trials/sp':>10}{'paper moves %':>15}{'M trials/s':>12}{'reassign %':>12}"
+        f"{'M trials/s':>12}"
+    )
     table = {}
     for budget in BUDGETS:
         row = {}
@@ -46,16 +48,18 @@ def main(argv=None) -> int:
             row[reassign] = (statistics.median(ys), statistics.median(rates))
         table[budget] = row
         print(
-            f"{budget:>10.0e}{row[False][0]:>15.2f}{row[True][0]:>12.2f}"
-            f"{row[True][1] / 1e6:>12.1f}",
+            f"{budget:>10.0e}{row[False][0]:>15.2f}{row[False][1] / 1e6:>12.1f}"
+            f"{row[True][0]:>12.2f}{row[True][1] / 1e6:>12.1f}",
             flush=True,
         )
     ref = table[1e5][False][0]
     ok = [b for b in BUDGETS if table[b][True][0] >= ref - 0.2]
     if ok:
+        wall = (1e5 / table[1e5][False][1]) / (ok[0] / table[ok[0]][True][1])
         print(
             f"reassign reaches the paper moves' 1e5 yield ({ref:.2f}%) within 0.2 at "
-            f"{ok[0]:.0e} trials per s p: {1e5 / ok[0]:.0f}x fewer trials"
+            f"{ok[0]:.0e} trials per s p: {1e5 / ok[0]:.0f}x fewer trials, {wall:.0f}x less "
+            "annealing time"
         )
     else:
         print("reassign never came within 0.2 of the paper moves at 1e5")
