@@ -22,7 +22,7 @@ from .yields import yield_table
 
 __all__ = ["AllocationConfig", "AllocationRun", "run_allocation"]
 
-LP_MAX_CANDIDATES = 150_000  # beyond this the LP bound is computed only when asked (--exact)
+LP_MAX_CANDIDATES = 50_000  # beyond this the LP bound is computed only when asked (--exact)
 
 
 @dataclass(frozen=True)
