@@ -3,15 +3,17 @@
 All fibres start de-assigned (parked). Each trial picks a random enabled fibre (spine, pass): a
 parked fibre is assigned to its best available target; an assigned one is de-assigned with
 probability exp(-1/T) / m_i, m_i its current merit. 1/T rises linearly over the run. With
-``reassign`` (the paper's footnote 2) a trial on an assigned fibre first proposes a random other
-candidate of that fibre: when it is available the fibre moves there directly (always when the merit
-does not fall, else with the de-assignment probability). All passes are annealed together.
+``reassign`` (the paper's footnote 2) a trial on an assigned fibre first picks, uniformly, one of
+the other currently available candidates of that fibre and moves there directly (always when the
+merit does not fall, else with the de-assignment probability); only when there is none does it
+try a de-assignment. All passes are annealed together.
 
 Schedule reading. The paper prints "1/T was linearly increased, from 1/(1000sp) to 1/10". Read
 literally, exp(-1/T) stays above 0.905 and de-assignment stays likely to the end: nothing freezes
-and the final state is a random half-filled one (measured by ``scripts/reproduce_poisson.py
---readings``). We read the end point as T = 1/10, i.e. 1/T rises from 1/(1000 s p) to 10, which
-freezes in the last few per cent of the trials; ``beta_end`` is settable.
+and the final state is a random half-filled one (50.1% on a 1 x 1 deg DESI Echidna field, 92.4%
+on the full field after the quench; README). We read the end point as T = 1/10, i.e. 1/T rises
+from 1/(1000 s p) to 10, which freezes in the last few per cent of the trials and reproduces the
+paper's Table 1; ``beta_end`` is settable (default 20 with ``reassign``, see ``AnnealSettings``).
 Ties in merit (all Poisson targets weigh the same) are broken uniformly at random.
 
 After the schedule, parked fibres are given their best available targets once, in fibre order (the
