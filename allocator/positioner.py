@@ -141,10 +141,6 @@ class Positioner:
             raise InputError(f"exclusion reading must be one of {EXCLUSION_READINGS}")
         return self.exclusion_mm if reading == "separation" else 2.0 * self.exclusion_mm
 
-    def max_tilt_rad(self) -> float:
-        """Tilt of a spine whose tip sits on the edge of its patrol disc."""
-        return math.atan2(self.patrol_radius_mm, self.spine_length_mm)
-
     def field_mm(self, field_deg: float) -> float:
         """Side of a square field of ``field_deg`` degrees, in mm on the focal plane."""
         return field_deg * 3600.0 * self.plate_scale_mm_per_arcsec
