@@ -11,6 +11,8 @@ from pathlib import Path
 
 from allocator import InputError
 
+from .cli_physics import add_stepsize_parser, run_stepsize
+
 __all__ = ["main", "build_parser"]
 
 
@@ -89,6 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--out", required=True, help="output folder")
 
     sub.add_parser("presets", help="list the positioner presets with their parameters")
+    add_stepsize_parser(sub)
     return parser
 
 
@@ -232,6 +235,8 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         if args.command == "allocate":
             return _allocate(args)
+        if args.command == "stepsize":
+            return run_stepsize(args)
         return _presets(args)
     except InputError as exc:
         print(f"echidna-sim: error: {exc}", file=sys.stderr)
