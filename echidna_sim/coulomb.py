@@ -5,13 +5,15 @@ the drive: the tip is at ``x = L sin(phi)``, the ball's lowest point (radius r) 
 ``-r dphi/dt``, the seat under it at the prescribed, piecewise-constant ``v``.  Rigid dry friction
 with one coefficient ``mu`` and normal force ``N``:
 
-    I phi'' = -r F + k sin(phi),   k = m g h (h: centre of mass above the pivot)
-    stick:  -r phi' = v   while |k sin(phi)| <= mu N r      (F = k sin(phi) / r)
+    I phi'' = -r F + tau(phi),  tau = m h (g_x cos(phi) - g_z sin(phi))
+    stick:  -r phi' = v   while |tau| <= mu N r      (F = tau / r)
     slip:   F = mu N sign(v + r phi')                        (seat faster than the ball: F > 0)
 
 Within a phase of constant ``v`` the slip is integrated exactly (constant acceleration) up to the
 instant the relative velocity vanishes, then the ball sticks; the gravity term is frozen over
-sub-steps of ``max_substep_s`` (exact when k = 0).  Static and kinetic friction are equal, as in
+sub-steps of ``max_substep_s`` (exact without gravity).  ``h`` is the centre of mass's height
+above the pivot, ``g_x`` the gravity along the drive (a focal plane tilted to a zenith distance),
+``g_z`` along the spine (-9.81 at the zenith).  Static and kinetic friction are equal, as in
 MuJoCo's model.
 """
 
@@ -25,12 +27,12 @@ __all__ = ["coulomb_tip_x", "reference_steps_um"]
 
 
 @njit
-def _advance(phi, omega, stuck, v, duration, inertia, r, fmax, k, max_substep):
+def _advance(phi, omega, stuck, v, duration, inertia, r, fmax, k_sin, k_cos, max_substep):
     """Advance (phi, omega, stuck) through ``duration`` seconds of seat velocity ``v``."""
     t = 0.0
     while t < duration:
         h = min(duration - t, max_substep)
-        tau = k * np.sin(phi)
+        tau = k_sin * np.sin(phi) + k_cos * np.cos(phi)
         rel = v + r * omega  # seat minus ball-bottom velocity
         if stuck and abs(rel) < 1e-15 * (abs(v) + 1.0) and abs(tau) <= fmax * r:
             omega = -v / r
@@ -59,7 +61,7 @@ def _advance(phi, omega, stuck, v, duration, inertia, r, fmax, k, max_substep):
 
 @njit
 def coulomb_tip_x(
-    inertia, r, mu, normal, k, length, phase_v, phase_s, n_cycles, max_substep
+    inertia, r, mu, normal, k_sin, k_cos, length, phase_v, phase_s, n_cycles, max_substep
 ):  # fmt: skip
     """Tip x (same units as ``length``) at the end of each of ``n_cycles`` cycles.
 
@@ -72,8 +74,9 @@ def coulomb_tip_x(
     for c in range(n_cycles):
         for p in range(len(phase_v)):
             phi, omega, stuck = _advance(
-                phi, omega, stuck, phase_v[p], phase_s[p], inertia, r, fmax, k, max_substep
-            )
+                phi, omega, stuck, phase_v[p], phase_s[p], inertia, r, fmax, k_sin, k_cos,
+                max_substep,
+            )  # fmt: skip
             if phase_v[p] == 0.0 and abs(r * omega) < 1e-15:
                 stuck = True
         out[c + 1] = length * np.sin(phi)
@@ -85,7 +88,8 @@ def reference_steps_um(
     radius_m: float,
     friction: float,
     preload_n: float,
-    gravity_k_nm: float,
+    gravity_k_sin_nm: float,
+    gravity_k_cos_nm: float,
     length_m: float,
     seat_amplitude_m: float,
     slow_s: float,
@@ -104,7 +108,7 @@ def reference_steps_um(
     else:
         v, s = [-v_fast, -v_slow, 0.0], [fast_s, slow_s, dwell_s]
     x = coulomb_tip_x(
-        inertia_kgm2, radius_m, friction, preload_n, gravity_k_nm, length_m,
+        inertia_kgm2, radius_m, friction, preload_n, gravity_k_sin_nm, gravity_k_cos_nm, length_m,
         np.array(v), np.array(s), int(n_cycles), max_substep_s,
     )  # fmt: skip
     return np.diff(x) * 1e6

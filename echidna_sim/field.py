@@ -30,10 +30,17 @@ import numpy as np
 from .nonideal import SpineParams
 from .spine_model import SpinePreset, spine_spec
 
-__all__ = ["FieldSim", "SimulationError", "build_field_spec", "CONTACT_FORCE_BAND"]
+__all__ = [
+    "FieldSim",
+    "SimulationError",
+    "build_field_spec",
+    "interleave",
+    "CONTACT_FORCE_BAND",
+]
 
 CONTACT_FORCE_BAND = (0.25, 4.0)
-STUCK_TORQUE_FACTOR = 20.0  # a locked mount holds 20x the drive's friction torque
+STUCK_TORQUE_FACTOR = 20.0
+REST_CHUNK = 100  # steps between re-prescriptions of a resting seat  # a locked mount holds 20x the drive's friction torque
 
 
 class SimulationError(RuntimeError):
@@ -45,12 +52,14 @@ def build_field_spec(preset: SpinePreset, pivots_mm: np.ndarray, zenith_deg: flo
     import mujoco
 
     world = mujoco.MjSpec()
+    world.copy_during_attach = True  # the one spine spec is attached once per spine
     child = spine_spec(preset)
     world.option.timestep = child.option.timestep
     world.option.cone = child.option.cone
     world.option.impratio = child.option.impratio
     world.option.integrator = child.option.integrator
     world.option.disableflags = child.option.disableflags
+    world.option.noslip_iterations = child.option.noslip_iterations
     z = np.deg2rad(zenith_deg)
     world.option.gravity = child.option.gravity = [9.81 * np.sin(z), 0.0, -9.81 * np.cos(z)]
     for i, (x, y) in enumerate(np.asarray(pivots_mm, float)):
@@ -69,6 +78,17 @@ class MoveRecord:
     wall_s: float
     sim_s: float
     events: list = field(default_factory=list)
+
+
+def interleave(dirs: np.ndarray, counts: np.ndarray) -> list[np.ndarray]:
+    """Per spine, the cycle-by-cycle directions for ``counts`` [N, 2] cycles of ``dirs`` [N, 2],
+    spread evenly (each direction's cycles at the midpoints of equal slices of the move)."""
+    out = []
+    for (d1, d2), (n1, n2) in zip(np.asarray(dirs), np.asarray(counts), strict=True):
+        keys = np.concatenate([(np.arange(n1) + 0.5) / max(n1, 1), (np.arange(n2) + 0.5) / max(n2, 1)])
+        seq = np.concatenate([np.full(n1, d1), np.full(n2, d2)])
+        out.append(seq[np.argsort(keys, kind="stable")])
+    return out
 
 
 class FieldSim:
@@ -310,13 +330,22 @@ class FieldSim:
             events=self.events[n_events:],
         )
 
+    def move(self, dirs: np.ndarray, counts: np.ndarray, record_every: int = 4) -> MoveRecord:
+        """Each spine runs ``counts[i]`` cycles in directions ``dirs[i]`` (two each), interleaved
+        evenly so that its tip travels close to the straight line between its ends."""
+        return self.run(interleave(dirs, counts), record_every=record_every)
+
     def rest(self, duration_s: float) -> MoveRecord:
         """Let every spine stand for ``duration_s`` (drive off); returns start and end tips."""
         t0_wall, t0_sim = time.perf_counter(), self.time_s
         start = self.tips_mm()
         zero = np.zeros((self.n, 2))
-        self._set_seat(zero, zero)
-        self.step(round(duration_s / self.model.opt.timestep))
+        left = round(duration_s / self.model.opt.timestep)
+        while left > 0:  # the piezo holds the seat: prescribe it again every REST_CHUNK steps
+            chunk = min(left, REST_CHUNK)
+            self._set_seat(zero, zero)
+            self.step(chunk)
+            left -= chunk
         return MoveRecord(
             t=np.array([t0_sim, self.time_s]),
             tip_xyz_mm=np.array([start, self.tips_mm()]),

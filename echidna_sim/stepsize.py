@@ -70,12 +70,14 @@ def spine_constants(sim: FieldSim, spine: int = 0, axis: int = 0) -> dict:
     body = m.body(f"s{spine}_spine").id
     mass = float(m.body_subtreemass[body])
     com_z = float(d.subtree_com[body][2] - d.xpos[body][2])
-    g = float(np.linalg.norm(m.opt.gravity))
+    g = np.asarray(m.opt.gravity, float)
+    g_along = g[0] if axis == 0 else g[1]
     return {
         "inertia_kgm2": float(full[dof, dof]),
         "mass_kg": mass,
         "com_height_m": com_z,
-        "gravity_k_nm": mass * g * com_z,
+        "gravity_k_sin_nm": -mass * com_z * g[2],
+        "gravity_k_cos_nm": mass * com_z * g_along,
     }
 
 
@@ -90,7 +92,8 @@ def reference_for(sim: FieldSim, amplitude_um: float, n_cycles: int, reverse: bo
         sim.radius_mm * 1e-3,
         float(p.friction[0]),
         float(p.preload_n[0]),
-        c["gravity_k_nm"],
+        c["gravity_k_sin_nm"],
+        c["gravity_k_cos_nm"],
         sim.length_mm * 1e-3,
         a_um * 1e-6,
         sim.n_slow * dt,
@@ -154,3 +157,32 @@ def measure_step(
         wall_s=rec.wall_s,
         sim_s=rec.sim_s,
     )
+
+
+def nominal_step_um(preset: SpinePreset) -> float:
+    """The design step (um per cycle at the tip) of an ideal spine of ``preset``: the
+    rigid-Coulomb reference for its geometry, friction, preload, waveform and dead zone."""
+    key = repr(preset)
+    if key not in _NOMINAL_CACHE:
+        params = ideal_spine_params(preset, 1)
+        params.dead_zone_um[:] = preset.nonideal.dead_zone_um
+        sim = FieldSim(preset, np.zeros((1, 2)), params, zenith_deg=0.0)
+        steps = reference_for(sim, preset.drive.amplitude_um, 12, reverse=False)
+        _NOMINAL_CACHE[key] = float(np.mean(steps[2:]))
+    return _NOMINAL_CACHE[key]
+
+
+_NOMINAL_CACHE: dict[str, float] = {}
+
+
+def nominal_step_matrix(preset: SpinePreset, n: int) -> np.ndarray:
+    """[n, 2, D] design step vectors per drive direction, the calibration's starting point."""
+    from .nonideal import nominal_axis_angles
+
+    step = nominal_step_um(preset)
+    ang = nominal_axis_angles(preset.drive.axes)
+    cols = []
+    for a in ang:
+        t = np.array([np.cos(a), np.sin(a)])
+        cols += [step * t, -step * t]
+    return np.tile(np.stack(cols, axis=1), (n, 1, 1))

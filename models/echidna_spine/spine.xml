@@ -12,7 +12,8 @@
 -->
 <mujoco model="echidna_spine">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="1e-5" cone="elliptic" impratio="100" integrator="Euler" gravity="0 0 -9.81">
+  <option timestep="1e-5" cone="elliptic" impratio="100" integrator="Euler" gravity="0 0 -9.81"
+          noslip_iterations="5">
     <flag island="disable"/>
   </option>
 

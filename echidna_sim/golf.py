@@ -1,0 +1,305 @@
+"""Iterative positioning with metrology: the paper's golf scheme (Figure 1b) and the naive one
+(Figure 1a), as a controller over any move backend (MuJoCo field or the fast move model).
+
+Golf: from the measured tip ``P`` towards the target ``T`` (distance ``D``) the request is
+``R = (T - P) / (1 + e)``, so that the target lies on the edge of the uncertainty circle of
+radius ``e |R|`` centred on the requested position, on the line ``PT``: the spine cannot overshoot.
+Naive: ``R = T - P``.  Every iteration all spines that still need it move at once, then the
+metrology measures every tip (Gaussian noise per axis, random dropouts: a spine not seen is not
+moved that iteration), and the step calibration learns from what it saw.  A spine stops when its
+measured error is within the tolerance, or at the iteration limit.
+
+Faults are detected from the metrology, as an instrument would: ``stuck`` (commanded motion of
+over 30 um gives none, twice), ``dead_axis:k`` (both directions of axis k learned at under 25% of
+nominal), ``weak`` (steps learned at under half of nominal), ``no_progress`` (error not reduced in
+three iterations), ``creep`` (drift while resting, extrapolated over a metrology exposure, above
+``creep_tol_um``), ``not_converged``; contact faults come from the physics backend.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from allocator import InputError
+
+from .calibration import StepCalibration
+
+__all__ = ["GolfSettings", "GolfResult", "run_golf", "Metrology"]
+
+SCHEMES = ("golf", "naive")
+
+
+@dataclass(frozen=True)
+class GolfSettings:
+    scheme: str = "golf"
+    error_fraction: float = 0.25
+    tolerance_um: float = 10.0
+    max_iterations: int = 12
+    metrology_noise_um: float = 2.0  # rms per axis of one tip measurement
+    dropout: float = 0.01  # probability a tip is not measured in one exposure
+    metrology_s: float = 3.0  # exposure, centroiding and planning, per iteration
+    settle_ms: float = 10.0  # simulated rest after each move (creep check)
+    creep_tol_um: float = 1.0
+    record_every: int = 4  # trajectory sample every this many cycles
+
+    def __post_init__(self):
+        if self.scheme not in SCHEMES:
+            raise InputError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
+        checks = {
+            "error_fraction": 0 < self.error_fraction < 1,
+            "tolerance_um": self.tolerance_um > 0,
+            "max_iterations": isinstance(self.max_iterations, int) and self.max_iterations >= 1,
+            "metrology_noise_um": self.metrology_noise_um >= 0,
+            "dropout": 0 <= self.dropout < 1,
+            "metrology_s": self.metrology_s >= 0,
+            "settle_ms": self.settle_ms > 0,
+            "creep_tol_um": self.creep_tol_um > 0,
+            "record_every": isinstance(self.record_every, int) and self.record_every >= 1,
+        }
+        for key, ok in checks.items():
+            value = getattr(self, key)
+            if not ok or (isinstance(value, float) and not math.isfinite(value)):
+                raise InputError(f"positioning setting {key} = {value!r} is out of range")
+
+
+class Metrology:
+    """Tip measurements with Gaussian noise (um rms per axis) and dropouts (NaN)."""
+
+    def __init__(self, noise_um: float, dropout: float, rng: np.random.Generator):
+        self.noise_mm = noise_um * 1e-3
+        self.dropout = dropout
+        self.rng = rng
+        self.exposures = 0
+
+    def measure(self, true_xy_mm: np.ndarray) -> np.ndarray:
+        self.exposures += 1
+        n = len(true_xy_mm)
+        out = true_xy_mm + self.noise_mm * self.rng.standard_normal((n, 2))
+        out[self.rng.random(n) < self.dropout] = np.nan
+        return out
+
+
+@dataclass
+class GolfResult:
+    settings: GolfSettings
+    requested_xy_mm: np.ndarray  # [I, N, 2] requested tip offsets from home (NaN: not moved)
+    measured_xy_mm: np.ndarray  # [I + 1, N, 2] metrology after each iteration (0: start)
+    true_xy_mm: np.ndarray  # [I + 1, N, 2]
+    cycles: np.ndarray  # [I, N] cycles driven
+    move_error_fraction: list  # per spine: |actual - requested| / |requested| of each move
+    move_length_um: list  # per spine: |requested| of each move
+    iterations_used: np.ndarray  # [N]
+    converged: np.ndarray  # [N] measured error within tolerance
+    faults: list  # per spine: detected faults
+    creep_um_per_s: np.ndarray  # [N] largest drift rate seen at rest
+    in_first_circle: np.ndarray  # [N] later positions stayed inside the first error circle
+    t_s: np.ndarray  # [T] instrument time of each trajectory sample
+    tip_xyz_mm: np.ndarray  # [T, N, 3]
+    iteration_end_s: np.ndarray  # [I] instrument time at the end of each iteration's metrology
+    instrument_s: float
+    sim_s: float
+    wall_s: float
+    events: list = field(default_factory=list)
+
+
+def _requests(settings: GolfSettings, meas: np.ndarray, target: np.ndarray) -> np.ndarray:
+    delta = target - meas
+    if settings.scheme == "golf":
+        return delta / (1.0 + settings.error_fraction)
+    return delta
+
+
+def run_golf(
+    backend,
+    targets_mm: np.ndarray,
+    nominal_steps_um: np.ndarray,
+    settings: GolfSettings,
+    rng: np.random.Generator,
+    progress: bool = False,
+) -> GolfResult:
+    """Position ``backend``'s spines on ``targets_mm`` [N, 2] (offsets from home; NaN: stay).
+
+    ``nominal_steps_um`` [N, 2, D] is the design step matrix the calibration starts from.
+    """
+    t_wall = time.perf_counter()
+    n = backend.n
+    drive = np.isfinite(targets_mm).all(axis=1)
+    metro = Metrology(settings.metrology_noise_um, settings.dropout, rng)
+    cal = StepCalibration(nominal_steps_um, settings.metrology_noise_um)
+    step_nominal = np.linalg.norm(nominal_steps_um, axis=1)  # [N, D]
+    max_cycles = int(4 * backend.patrol_mm * 1e3 / max(step_nominal.min(), 1e-3))
+    tol_mm = settings.tolerance_um * 1e-3
+
+    true = [backend.tips_rel_mm()]
+    meas = [metro.measure(true[0])]
+    samples_t, samples_xyz, offsets = [], [], []
+    t_sim0 = backend.time_s
+
+    def keep(rec):
+        samples_t.append(rec.t - t_sim0 + metro.exposures * settings.metrology_s)
+        samples_xyz.append(rec.tip_xyz_mm)
+
+    requested, cycles_hist, iter_end = [], [], []
+    fractions = [[] for _ in range(n)]
+    lengths = [[] for _ in range(n)]
+    faults = [[] for _ in range(n)]
+    stopped = ~drive.copy()  # spines no longer driven (done, faulted, or never)
+    converged = np.zeros(n, bool)
+    iterations = np.zeros(n, int)
+    strikes = np.zeros(n, int)
+    best_err = np.full(n, np.inf)
+    stale = np.zeros(n, int)
+    creep = np.zeros(n)
+    first_circle = np.full((n, 3), np.nan)  # centre x, y and radius of each spine's first circle
+    in_circle = np.ones(n, bool)
+    last = meas[0].copy()  # last valid measurement of each spine
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=settings.max_iterations, desc="positioning", unit="iter")
+    for it in range(settings.max_iterations):
+        err = np.linalg.norm(targets_mm - last, axis=1)
+        newly = drive & ~stopped & (err <= tol_mm)
+        converged |= newly
+        stopped |= newly
+        seen = np.isfinite(meas[-1]).all(axis=1)
+        go = ~stopped & seen & np.isfinite(last).all(axis=1) & ~backend.halted
+        if not go.any() and not (~stopped & ~backend.halted).any():
+            break
+        req = np.full((n, 2), np.nan)
+        req[go] = _requests(settings, last[go], targets_mm[go])
+        dirs, counts = cal.plan(np.nan_to_num(req) * 1e3, max_cycles)
+        counts[~go] = 0
+        starts = true[-1]
+        rec = backend.move(dirs, counts, record_every=settings.record_every)
+        keep(rec)
+        mid = backend.rest(0.5 * settings.settle_ms * 1e-3)
+        end = backend.rest(0.5 * settings.settle_ms * 1e-3)
+        keep(mid)
+        keep(end)
+        drift = np.linalg.norm(end.tip_xyz_mm[-1, :, :2] - end.tip_xyz_mm[0, :, :2], axis=1)
+        rate = drift * 1e3 / max(end.sim_s, 1e-12)  # um/s
+        creep = np.maximum(creep, rate)
+        now_true = backend.tips_rel_mm()
+        now = metro.measure(now_true)
+        true.append(now_true)
+        meas.append(now)
+        requested.append(req)
+        cyc = np.zeros(n, int)
+        cyc[go] = counts[go].sum(axis=1)
+        cycles_hist.append(cyc)
+        iter_end.append(backend.time_s - t_sim0 + metro.exposures * settings.metrology_s)
+        iterations[go] += 1
+        moved_true = now_true - starts
+        for i in np.nonzero(go)[0]:
+            length = float(np.linalg.norm(req[i]) * 1e3)
+            lengths[i].append(length)
+            miss = float(np.linalg.norm(moved_true[i] - req[i]) * 1e3)
+            fractions[i].append(miss / length if length > 0 else 0.0)
+        # the first error circle (Figure 1b) and whether later positions stay in it
+        first = go & np.isnan(first_circle[:, 0])
+        centre = starts + np.nan_to_num(req)
+        first_circle[first, :2] = centre[first]
+        first_circle[first, 2] = settings.error_fraction * np.linalg.norm(req[first], axis=1)
+        has = np.isfinite(first_circle[:, 0])
+        dist = np.linalg.norm(now_true - first_circle[:, :2], axis=1)
+        in_circle &= ~has | (dist <= first_circle[:, 2] + 1e-9)
+        # learn the steps from what the metrology saw
+        ok = go & np.isfinite(now).all(axis=1)
+        idx = np.nonzero(ok)[0]
+        full = np.zeros((len(idx), cal.S.shape[2]))
+        full[np.arange(len(idx)), dirs[idx, 0]] += counts[idx, 0]
+        full[np.arange(len(idx)), dirs[idx, 1]] += counts[idx, 1]
+        moved_meas = (now[idx] - last[idx]) * 1e3
+        expected = np.einsum("kij,kj->ki", cal.nominal[idx], full)
+        cal.update(idx, full, moved_meas)
+        _detect(settings, idx, moved_meas, expected, cal, step_nominal, strikes, faults, stopped)
+        valid = np.isfinite(now).all(axis=1)
+        last[valid] = now[valid]
+        new_err = np.linalg.norm(targets_mm - last, axis=1)
+        improving = new_err < best_err - 0.5 * tol_mm
+        stale = np.where(ok & ~improving, stale + 1, np.where(improving, 0, stale))
+        best_err = np.minimum(best_err, new_err)
+        for i in np.nonzero(ok & (stale >= 3) & ~stopped)[0]:
+            faults[i].append("no_progress")
+            stopped[i] = True
+        if bar is not None:
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    err = np.linalg.norm(targets_mm - last, axis=1)
+    newly = drive & ~stopped & (err <= tol_mm)
+    converged |= newly
+    for i in np.nonzero(drive & ~converged)[0]:
+        if not faults[i]:
+            faults[i].append("not_converged")
+    for e in backend.events:
+        faults[e["spine"]].append(e["kind"])
+    limit = settings.creep_tol_um / max(settings.metrology_s, 1e-3)
+    for i in np.nonzero(creep > limit)[0]:
+        faults[i].append("creep")
+    instrument_s = (backend.time_s - t_sim0) + metro.exposures * settings.metrology_s
+    return GolfResult(
+        settings=settings,
+        requested_xy_mm=np.array(requested).reshape(-1, n, 2),
+        measured_xy_mm=np.array(meas),
+        true_xy_mm=np.array(true),
+        cycles=np.array(cycles_hist).reshape(-1, n),
+        move_error_fraction=fractions,
+        move_length_um=lengths,
+        iterations_used=iterations,
+        converged=converged,
+        faults=faults,
+        creep_um_per_s=creep,
+        in_first_circle=in_circle,
+        t_s=np.concatenate(samples_t) if samples_t else np.zeros(0),
+        tip_xyz_mm=np.concatenate(samples_xyz) if samples_xyz else np.zeros((0, n, 3)),
+        iteration_end_s=np.array(iter_end),
+        instrument_s=float(instrument_s),
+        sim_s=float(backend.time_s - t_sim0),
+        wall_s=time.perf_counter() - t_wall,
+        events=list(backend.events),
+    )
+
+
+def _detect(settings, idx, moved, expected, cal, step_nominal, strikes, faults, stopped):
+    """Fault detection from one iteration's metrology (see the module docstring)."""
+    sigma = max(settings.metrology_noise_um, 0.1) * np.sqrt(2.0)
+    exp_len = np.linalg.norm(expected, axis=1)
+    got = np.linalg.norm(moved, axis=1)
+    frozen = (exp_len > 30.0) & (got < np.maximum(4 * sigma, 0.1 * exp_len))
+    strikes[idx] = np.where(frozen, strikes[idx] + 1, 0)
+    sizes = cal.step_sizes_um()
+    for i in idx:
+        if stopped[i]:
+            continue
+        if strikes[i] >= 2:
+            faults[i].append("stuck")
+            stopped[i] = True
+            continue
+        used = cal.cycles_used[i] >= 20
+        if not used.any():
+            continue
+        ratio = sizes[i] / np.maximum(step_nominal[i], 1e-9)
+        axis_ok = [
+            bool((ratio[2 * a : 2 * a + 2][used[2 * a : 2 * a + 2]] >= 0.5).any())
+            for a in range(cal.axes)
+        ]
+        for a in range(cal.axes):
+            mine = used[2 * a : 2 * a + 2]
+            dead = mine.any() and (ratio[2 * a : 2 * a + 2][mine] < 0.25).all()
+            if dead and any(axis_ok) and f"dead_axis:{a}" not in faults[i]:
+                faults[i].append(f"dead_axis:{a}")
+                stopped[i] = True
+        median = float(np.median(ratio[used]))
+        if 0.05 < median < 0.5 and not any(f.startswith(("dead_axis", "weak")) for f in faults[i]):
+            faults[i].append("weak")
+
+
+def settings_dict(settings: GolfSettings) -> dict:
+    return asdict(settings)
