@@ -11,7 +11,12 @@ from pathlib import Path
 
 from allocator import InputError
 
-from .cli_physics import add_stepsize_parser, run_stepsize
+from .cli_physics import (
+    add_position_parser,
+    add_stepsize_parser,
+    run_position_command,
+    run_stepsize,
+)
 
 __all__ = ["main", "build_parser"]
 
@@ -92,6 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("presets", help="list the positioner presets with their parameters")
     add_stepsize_parser(sub)
+    add_position_parser(sub)
     return parser
 
 
@@ -115,15 +121,16 @@ def _read_disabled(path: str) -> tuple[int, ...]:
     return tuple(out)
 
 
-def check_out_dir(path: str) -> Path:
-    """An output folder that may be (re)written: new, empty, or holding an earlier run."""
+def check_out_dir(path: str, marker: str = "summary.json") -> Path:
+    """An output folder that may be (re)written: new, empty, or holding an earlier run (a folder
+    with the ``marker`` file that run writes)."""
     out = Path(path).resolve()
     if out == out.parent or not out.name:
         raise InputError(f"--out {path}: give a folder of its own, not a root")
     if out.exists():
         if not out.is_dir():
             raise InputError(f"--out {path} exists and is not a folder")
-        if any(out.iterdir()) and not (out / "summary.json").is_file():
+        if any(out.iterdir()) and not (out / marker).is_file():
             raise InputError(
                 f"--out {path} is a non-empty folder that holds no earlier run; "
                 "refusing to replace it"
@@ -237,6 +244,8 @@ def main(argv: list[str] | None = None) -> int:
             return _allocate(args)
         if args.command == "stepsize":
             return run_stepsize(args)
+        if args.command == "position":
+            return run_position_command(args)
         return _presets(args)
     except InputError as exc:
         print(f"echidna-sim: error: {exc}", file=sys.stderr)

@@ -7,7 +7,7 @@ import math
 
 from allocator import InputError
 
-__all__ = ["add_stepsize_parser", "run_stepsize"]
+__all__ = ["add_stepsize_parser", "run_stepsize", "add_position_parser", "run_position_command"]
 
 
 def _number(name: str, value, positive: bool = True, allow_zero: bool = False) -> float:
@@ -112,3 +112,136 @@ def run_stepsize(args) -> int:
         lines.append("  contact         closed, normal force within band, every phase")
     print("\n".join(lines))
     return 0
+
+
+def add_position_parser(sub) -> None:
+    p = sub.add_parser("position", help="configure one pass physically by golf positioning")
+    p.add_argument("--allocation", required=True, help="folder written by 'echidna-sim allocate'")
+    p.add_argument("--pass", dest="pass_number", type=int, required=True, help="pass (1-based)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--spines", type=int, help="the N spines nearest the field centre")
+    group.add_argument(
+        "--region", type=float, nargs=3, metavar=("X", "Y", "R"), help="spines within R mm"
+    )
+    p.add_argument("--backend", choices=("mujoco", "fast"), default="mujoco")
+    p.add_argument("--scheme", choices=("golf", "naive"), default="golf")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--spine", help="spine preset or TOML (default: matched by spine length)")
+    p.add_argument("--ideal", action="store_true", help="no spreads between spines")
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="NAME:I[,J..]",
+        help="inject a fault (stuck, dead_axis, weak) at selected-spine positions I, J",
+    )
+    p.add_argument("--zenith-deg", type=float, help="zenith distance of the focal plane, deg")
+    p.add_argument("--tolerance-um", type=float, default=10.0)
+    p.add_argument("--error-fraction", type=float, default=0.25, help="golf's e (default 0.25)")
+    p.add_argument("--max-iterations", type=int, default=12)
+    p.add_argument("--metrology-noise-um", type=float, default=2.0, help="rms per axis")
+    p.add_argument("--dropout", type=float, default=0.01, help="chance a tip is not measured")
+    p.add_argument("--metrology-s", type=float, default=3.0, help="seconds per metrology step")
+    p.add_argument("--record-every", type=int, default=4, help="trajectory sample, cycles")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--out", required=True, help="output folder")
+
+
+def parse_faults(items: list[str]) -> dict[str, list[int]]:
+    from .nonideal import FAULTS
+
+    out: dict[str, list[int]] = {}
+    for item in items:
+        name, sep, rest = item.partition(":")
+        if not sep or name not in FAULTS:
+            raise InputError(f"--fault {item!r}: expected NAME:I[,J..] with NAME in {FAULTS}")
+        try:
+            idx = [int(v) for v in rest.split(",") if v.strip()]
+        except ValueError:
+            raise InputError(f"--fault {item!r}: spine positions must be integers") from None
+        if not idx:
+            raise InputError(f"--fault {item!r}: give at least one spine position")
+        out.setdefault(name, []).extend(idx)
+    return out
+
+
+def run_position_command(args) -> int:
+    from .cli import check_out_dir
+    from .golf import GolfSettings
+    from .position import PositionConfig, run_position, write_position
+
+    for name in ("tolerance_um", "error_fraction", "metrology_s"):
+        _number(name.replace("_", "-"), getattr(args, name), allow_zero=name == "metrology_s")
+    _number("metrology-noise-um", args.metrology_noise_um, allow_zero=True)
+    _number("dropout", args.dropout, allow_zero=True)
+    if args.zenith_deg is not None:
+        _number("zenith-deg", args.zenith_deg, allow_zero=True)
+    out = check_out_dir(args.out, marker="positioning.json")
+    golf = GolfSettings(
+        scheme=args.scheme,
+        error_fraction=args.error_fraction,
+        tolerance_um=args.tolerance_um,
+        max_iterations=args.max_iterations,
+        metrology_noise_um=args.metrology_noise_um,
+        dropout=args.dropout,
+        metrology_s=args.metrology_s,
+        record_every=args.record_every,
+    )
+    cfg = PositionConfig(
+        allocation=args.allocation,
+        pass_number=args.pass_number,
+        seed=args.seed,
+        backend=args.backend,
+        spines=args.spines,
+        region=tuple(args.region) if args.region else None,
+        spine_preset=args.spine,
+        golf=golf,
+        ideal=args.ideal,
+        faults=parse_faults(args.fault),
+        zenith_deg=args.zenith_deg,
+    )
+    run = run_position(cfg, progress=not args.no_progress)
+    write_position(run, out)
+    print(format_position(run))
+    return 0
+
+
+def format_position(run) -> str:
+    from .position import positioning_dict
+
+    d = positioning_dict(run)
+    t = d["totals"]
+    fe, mf = t["final_error_um"], t["move_error_fraction"]
+    cfg = run.config
+    lines = [
+        f"pass {cfg.pass_number}: {t['spines']} spines ({t['allocated']} allocated, "
+        f"{t['parked']} parked, {t['disabled']} disabled), backend {cfg.backend}, "
+        f"scheme {cfg.golf.scheme}, spine {run.preset.name}",
+    ]
+    if t["allocated"]:
+        lines += [
+            f"within {cfg.golf.tolerance_um:g} um: {t['within_tolerance']} of {t['allocated']} "
+            f"({t['within_tolerance_pct']:.1f}%); final error median {fe['median']:.1f} um, "
+            f"p95 {fe['p95']:.1f} um, max {fe['max']:.1f} um",
+            f"iterations: median {t['iterations_median']:g}, max {t['iterations_max']}; "
+            f"instrument time to configure {t['instrument_seconds']:.1f} s "
+            f"(AESOP: 10 um in under 60 s)",
+        ]
+    if mf.get("n"):
+        lines.append(
+            f"move error / move length: median {mf['median']:.3f}, p95 {mf['p95']:.3f}, max "
+            f"{mf['max']:.3f}; above e = {cfg.golf.error_fraction:g}: "
+            f"{t['moves_above_error_fraction']} of {mf['n']} moves "
+            f"({t['moves_above_error_fraction_pct']:.1f}%)"
+        )
+    lines.append(
+        f"wall {t['wall_seconds']:.1f} s, simulated {t['simulated_seconds']:.2f} s, "
+        f"real-time factor {t['real_time_factor']:.3g}"
+    )
+    faulty = [s for s in d["spines"] if s["faults"]]
+    for s in faulty[:20]:
+        lines.append(f"  spine {s['spine']}: {', '.join(s['faults'])}")
+    if len(faulty) > 20:
+        lines.append(f"  ... and {len(faulty) - 20} more spines with faults")
+    lines += [f"warning: {w}" for w in d["warnings"]]
+    return "\n".join(lines)

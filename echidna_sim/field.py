@@ -14,8 +14,9 @@ its position and velocity are set to the waveform's, and between boundaries cont
 that velocity by under 1e-3 (``max_seat_velocity_error`` measures it).  ``prescribe="step"``
 instead sets them before every time step (slower; the test compares the two).
 
-Monitoring.  After every phase each driven spine's ball-seat contact must exist and carry a normal
-force within ``CONTACT_FORCE_BAND`` times its preload; otherwise the spine is flagged
+Monitoring.  At the end of every slow phase and after every step of every fast phase (where the
+seat's velocity jumps), each driven spine's ball-seat contact must exist and carry a normal force
+within ``CONTACT_FORCE_BAND`` times its preload; otherwise the spine is flagged
 ``contact_loss`` or ``chatter`` with the time, and it is driven no further.  NaN or MuJoCo's
 instability warnings raise ``SimulationError``.
 """
@@ -39,8 +40,8 @@ __all__ = [
 ]
 
 CONTACT_FORCE_BAND = (0.25, 4.0)
-STUCK_TORQUE_FACTOR = 20.0
-REST_CHUNK = 100  # steps between re-prescriptions of a resting seat  # a locked mount holds 20x the drive's friction torque
+STUCK_TORQUE_FACTOR = 20.0  # a locked mount holds 20x the drive's friction torque
+REST_CHUNK = 100  # steps between re-prescriptions of a resting seat
 
 
 class SimulationError(RuntimeError):
@@ -85,7 +86,9 @@ def interleave(dirs: np.ndarray, counts: np.ndarray) -> list[np.ndarray]:
     spread evenly (each direction's cycles at the midpoints of equal slices of the move)."""
     out = []
     for (d1, d2), (n1, n2) in zip(np.asarray(dirs), np.asarray(counts), strict=True):
-        keys = np.concatenate([(np.arange(n1) + 0.5) / max(n1, 1), (np.arange(n2) + 0.5) / max(n2, 1)])
+        keys = np.concatenate(
+            [(np.arange(n1) + 0.5) / max(n1, 1), (np.arange(n2) + 0.5) / max(n2, 1)]
+        )
         seq = np.concatenate([np.full(n1, d1), np.full(n2, d2)])
         out.append(seq[np.argsort(keys, kind="stable")])
     return out
@@ -226,8 +229,19 @@ class FieldSim:
         d.qpos[self.qx], d.qpos[self.qy] = pos_m[:, 0], pos_m[:, 1]
         d.qvel[self.vx], d.qvel[self.vy] = vel_ms[:, 0], vel_ms[:, 1]
 
-    def _phase(self, start_m, vel_ms, n_steps) -> None:
+    def _phase(self, start_m, vel_ms, n_steps, watch=None, where="") -> None:
+        """Prescribe the seat from ``start_m`` at ``vel_ms`` for ``n_steps``; with ``watch`` (the
+        driven spines) the contacts are checked after every step of the phase."""
         if n_steps <= 0:
+            return
+        if watch is not None and watch.any():
+            dt = self.model.opt.timestep
+            self._set_seat(start_m, vel_ms)
+            for k in range(n_steps):
+                if self.prescribe == "step":
+                    self._set_seat(start_m + vel_ms * (k * dt), vel_ms)
+                self.step(1)
+                self._check_contacts(watch, where)
             return
         if self.prescribe == "step":
             dt = self.model.opt.timestep
@@ -258,12 +272,11 @@ class FieldSim:
         if not reverse:
             self._phase(zero, slow_v, self.n_slow)
             self._check_contacts(active, "ramp")
-            self._phase(seat_m, fast_v, self.n_fast)
+            self._phase(seat_m, fast_v, self.n_fast, watch=active, where="return")
         else:
-            self._phase(zero, -fast_v, self.n_fast)
-            self._check_contacts(active, "return")
+            self._phase(zero, -fast_v, self.n_fast, watch=active, where="return")
             self._phase(seat_m, -slow_v, self.n_slow)
-        self._check_contacts(active, "cycle end")
+            self._check_contacts(active, "ramp")
         self._phase(zero, zero, self.n_dwell)
 
     def _check_contacts(self, active: np.ndarray, where: str) -> None:

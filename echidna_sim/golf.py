@@ -7,7 +7,8 @@ radius ``e |R|`` centred on the requested position, on the line ``PT``: the spin
 Naive: ``R = T - P``.  Every iteration all spines that still need it move at once, then the
 metrology measures every tip (Gaussian noise per axis, random dropouts: a spine not seen is not
 moved that iteration), and the step calibration learns from what it saw.  A spine stops when its
-measured error is within the tolerance, or at the iteration limit.
+measured error is within the tolerance less a noise margin (``stop_um``), or at the iteration
+limit.
 
 Faults are detected from the metrology, as an instrument would: ``stuck`` (commanded motion of
 over 30 um gives none, twice), ``dead_axis:k`` (both directions of axis k learned at under 25% of
@@ -45,6 +46,14 @@ class GolfSettings:
     settle_ms: float = 10.0  # simulated rest after each move (creep check)
     creep_tol_um: float = 1.0
     record_every: int = 4  # trajectory sample every this many cycles
+    stop_margin_sigma: float = 2.0  # stop at measured error <= tolerance - this x noise
+
+    @property
+    def stop_um(self) -> float:
+        """The measured error at which a spine stops: the tolerance less the noise margin, so
+        that the true error is within tolerance with ~98% confidence per axis."""
+        return max(self.tolerance_um - self.stop_margin_sigma * self.metrology_noise_um,
+                   0.25 * self.tolerance_um)  # fmt: skip
 
     def __post_init__(self):
         if self.scheme not in SCHEMES:
@@ -59,6 +68,7 @@ class GolfSettings:
             "settle_ms": self.settle_ms > 0,
             "creep_tol_um": self.creep_tol_um > 0,
             "record_every": isinstance(self.record_every, int) and self.record_every >= 1,
+            "stop_margin_sigma": self.stop_margin_sigma >= 0,
         }
         for key, ok in checks.items():
             value = getattr(self, key)
@@ -132,11 +142,11 @@ def run_golf(
     cal = StepCalibration(nominal_steps_um, settings.metrology_noise_um)
     step_nominal = np.linalg.norm(nominal_steps_um, axis=1)  # [N, D]
     max_cycles = int(4 * backend.patrol_mm * 1e3 / max(step_nominal.min(), 1e-3))
-    tol_mm = settings.tolerance_um * 1e-3
+    tol_mm = settings.stop_um * 1e-3
 
     true = [backend.tips_rel_mm()]
     meas = [metro.measure(true[0])]
-    samples_t, samples_xyz, offsets = [], [], []
+    samples_t, samples_xyz = [], []
     t_sim0 = backend.time_s
 
     def keep(rec):
@@ -162,7 +172,7 @@ def run_golf(
         from tqdm import tqdm
 
         bar = tqdm(total=settings.max_iterations, desc="positioning", unit="iter")
-    for it in range(settings.max_iterations):
+    for _ in range(settings.max_iterations):
         err = np.linalg.norm(targets_mm - last, axis=1)
         newly = drive & ~stopped & (err <= tol_mm)
         converged |= newly

@@ -19,7 +19,14 @@ from allocator import InputError
 
 from .spine_model import SpinePreset
 
-__all__ = ["SpineParams", "sample_spine_params", "ideal_spine_params", "FAULTS", "WEAK_GAIN"]
+__all__ = [
+    "SpineParams",
+    "sample_spine_params",
+    "ideal_spine_params",
+    "apply_faults",
+    "FAULTS",
+    "WEAK_GAIN",
+]
 
 FAULTS = ("stuck", "dead_axis", "weak")
 WEAK_GAIN = 0.2
@@ -109,6 +116,12 @@ def sample_spine_params(
     p.position_gain_per_patrol = (
         ni.position_gain_sigma * np.abs(z[:, 3 + 2 * axes - 1])[:, None]
     ) * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    return apply_faults(p, faults)
+
+
+def apply_faults(p: SpineParams, faults: dict[str, list[int]] | None) -> SpineParams:
+    """Give the spines listed per fault name that fault (in place; returns ``p``)."""
+    n = p.n
     for name, idx in (faults or {}).items():
         if name not in FAULTS:
             raise InputError(f"unknown fault {name!r}; choose from {', '.join(FAULTS)}")

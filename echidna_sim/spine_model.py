@@ -32,6 +32,13 @@ __all__ = [
 
 MIN_MUJOCO_VERSION = "3.3.0"
 N_TUBE_SECTIONS = 4  # spine.xml's tube_1..tube_4
+# Contact time constant 2 x timestep (DESIGN.md) with damping ratio 5.  MuJoCo's contact stiffness
+# falls as 1/dampratio^2, so 5 sets the ball's equilibrium indentation to ~0.18 um at 0.5 N, close
+# to the Hertz deflection of an 8 mm steel ball on ceramic (~0.12 um).  Critically damped (1),
+# the indentation is 7 nm and the seat bounces off the ball at the velocity jump of every fast
+# return (normal force 0..2.2 x preload, contact open); 5 keeps it closed up to 0.4 um amplitude
+# on both presets and changes the step by under 0.01% (README, "contact settings").
+CONTACT_DAMPRATIO = 5.0
 
 
 def models_dir() -> Path:
@@ -330,5 +337,5 @@ def spine_spec(preset: SpinePreset):
     pair = spec.pair("drive")
     pair.friction = [c.friction, c.friction, c.torsional_friction_mm * mm, 0.0, 0.0]
     pair.condim = 4 if c.friction > 0 else 1
-    pair.solref = [2.0 * c.timestep_s, 1.0]
+    pair.solref = [2.0 * c.timestep_s, CONTACT_DAMPRATIO]
     return spec

@@ -67,7 +67,7 @@
     <!-- the drive: friction between the ball and the seat pad.  condim 4 adds the seat's
          torsional friction so the ball cannot spin freely about the vertical. -->
     <pair name="drive" geom1="ball" geom2="seat_pad" condim="4" friction="0.25 0.25 0.0007"
-          solref="2e-5 1" solimp="0.95 0.99 0.0001"/>
+          solref="2e-5 5" solimp="0.95 0.99 0.0001"/>
   </contact>
 
   <actuator>

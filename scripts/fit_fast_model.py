@@ -1,0 +1,57 @@
+"""Refit the fast move model of a spine preset from MuJoCo runs and store it as data.
+
+    python scripts/fit_fast_model.py --spine aesop [--zenith-deg 0] [--spines 127] [--seed 7]
+
+Writes (or updates the fit at that zenith in) ``models/echidna_spine/fast/<preset>.json``.  The
+fit measures every spine's step vectors at home and at two offsets on a MuJoCo field with the
+preset's non-idealities (``echidna_sim.fast_model.fit_from_mujoco``).  The seed used here must
+differ from the seeds of the held-out MuJoCo runs the tests compare against.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+
+import numpy as np
+
+from echidna_sim.fast_model import FORMAT, fast_model_path, fit_from_mujoco
+from echidna_sim.spine_model import load_spine_preset
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--spine", default="aesop")
+    ap.add_argument("--zenith-deg", type=float, default=0.0)
+    ap.add_argument("--spines", type=int, default=127, help="spines measured at home")
+    ap.add_argument("--gradient-spines", type=int, default=19, help="of which moved off home")
+    ap.add_argument("--seed", type=int, default=7)
+    args = ap.parse_args()
+    preset = load_spine_preset(args.spine)
+    fit = fit_from_mujoco(
+        preset, args.spines, args.seed, args.zenith_deg, n_gradient=args.gradient_spines
+    )
+    path = fast_model_path(preset.name)
+    data = json.loads(path.read_text()) if path.is_file() else {"format": FORMAT, "fits": []}
+    data["fits"] = [f for f in data["fits"] if f["zenith_deg"] != fit["zenith_deg"]] + [fit]
+    data["fits"].sort(key=lambda f: f["zenith_deg"])
+    data["refit_command"] = "python scripts/fit_fast_model.py --spine NAME --zenith-deg Z"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(data, fh, indent=1)
+        fh.write("\n")
+    os.replace(tmp, path)
+    print(
+        f"{path}: fit at zenith {fit['zenith_deg']:g} deg from {fit['n_spines']} spines in "
+        f"{fit['wall_s']:.0f} s; nominal step {fit['nominal_step_um']:.3f} um, "
+        f"log-gain sd {[round(float(v), 4) for v in np.sqrt(np.diag(fit['log_gain_cov']))]}, "
+        f"angle sd {[round(v, 4) for v in fit['angle_sigma_rad']]} rad, "
+        f"jitter {fit['jitter_um']:.2e} um, contact events {fit['contact_events']}"
+    )
+
+
+if __name__ == "__main__":
+    main()
