@@ -66,25 +66,37 @@ class StepCalibration:
         """Cycle counts for each spine's request [N, 2] (um) with its current estimate.
 
         Returns ``dirs`` [N, 2] (the two directions used) and ``counts`` [N, 2] (non-negative
-        integers, each at most ``max_cycles``): the bracketing pair of step vectors with the
-        fewest cycles.
+        integers, at most ``max_cycles`` together, scaled down in proportion beyond that): the
+        bracketing pair of step vectors with the fewest cycles.
         """
         n = len(request_um)
+        # a direction learned at under a tenth of its design step (a stuck or dead drive) is
+        # planned with the design step, so the spine keeps being commanded and the fault shows
+        sizes = np.linalg.norm(self.S, axis=1)
+        design = np.linalg.norm(self.nominal, axis=1)
+        S = np.where((sizes < 0.1 * design)[:, None, :], self.nominal, self.S)
         best = np.full(n, np.inf)
-        dirs = np.zeros((n, 2), int)
+        dirs = np.tile(direction_pairs(self.axes)[0], (n, 1))  # any valid pair when idle
         counts = np.zeros((n, 2))
         for j1, j2 in direction_pairs(self.axes):
-            a, b = self.S[:, :, j1], self.S[:, :, j2]
+            a, b = S[:, :, j1], S[:, :, j2]
             det = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
             with np.errstate(divide="ignore", invalid="ignore"):
                 n1 = (request_um[:, 0] * b[:, 1] - request_um[:, 1] * b[:, 0]) / det
                 n2 = (a[:, 0] * request_um[:, 1] - a[:, 1] * request_um[:, 0]) / det
-            ok = (np.abs(det) > 1e-12) & (n1 >= -1e-9) & (n2 >= -1e-9) & (n1 + n2 < best)
+            slack = 1e-9 * (np.abs(n1) + np.abs(n2) + 1.0)
+            ok = (np.abs(det) > 1e-12) & (n1 >= -slack) & (n2 >= -slack) & (n1 + n2 < best)
             best = np.where(ok, n1 + n2, best)
             dirs[ok] = (j1, j2)
             counts[ok, 0], counts[ok, 1] = n1[ok], n2[ok]
-        counts = np.clip(np.rint(np.nan_to_num(counts)), 0, max_cycles).astype(int)
-        return dirs, counts
+        lost = ~np.isfinite(best) & (np.abs(request_um).sum(axis=1) > 0)
+        if lost.any():  # the learned vectors no longer span the request: plan with the design
+            design_plan = StepCalibration(self.nominal[lost], 1.0)
+            dirs[lost], counts[lost] = design_plan.plan(request_um[lost], max_cycles)
+        counts = np.maximum(np.nan_to_num(counts), 0.0)
+        total = counts.sum(axis=1)
+        scale = np.where(total > max_cycles, max_cycles / np.maximum(total, 1e-12), 1.0)
+        return dirs, np.rint(counts * scale[:, None]).astype(int)
 
     def step_sizes_um(self) -> np.ndarray:
         """Estimated step length per direction [N, D]."""

@@ -10,11 +10,22 @@ moved that iteration), and the step calibration learns from what it saw.  A spin
 measured error is within the tolerance less a noise margin (``stop_um``), or at the iteration
 limit.
 
-Faults are detected from the metrology, as an instrument would: ``stuck`` (commanded motion of
-over 30 um gives none, twice), ``dead_axis:k`` (both directions of axis k learned at under 25% of
-nominal), ``weak`` (steps learned at under half of nominal), ``no_progress`` (error not reduced in
-three iterations), ``creep`` (drift while resting, extrapolated over a metrology exposure, above
-``creep_tol_um``), ``not_converged``; contact faults come from the physics backend.
+Faults are detected from the metrology, as an instrument would:
+
+* ``stuck``: commanded motion of over 30 um gives none, twice, and the spine was never seen to
+  move;
+* ``dead_axis:k``: a spine that does move achieves under ``DEAD_RATIO`` of the commanded cycles
+  in a direction of axis k;
+* ``weak``: the median achievement over directions lies from ``DEAD_RATIO`` to ``WEAK_RATIO``;
+* ``no_progress``: the error is not reduced in three iterations and is above the tolerance (a
+  spine held just inside the tolerance by step quantisation counts as converged);
+* ``creep``: drift while resting, extrapolated over a metrology exposure, above
+  ``creep_tol_um``;
+* ``not_converged``: the iteration limit came first; contact faults come from the backend.
+
+A direction's achievement is the measured displacement solved in the basis of the move's two
+design step vectors, summed over the moves where that direction carried at least
+``EVIDENCE_SHARE`` of the cycles (so a non-orthogonal other axis's cross-talk stays small).
 """
 
 from __future__ import annotations
@@ -32,6 +43,9 @@ from .calibration import StepCalibration
 __all__ = ["GolfSettings", "GolfResult", "run_golf", "Metrology"]
 
 SCHEMES = ("golf", "naive")
+EVIDENCE_SHARE = 0.3
+DEAD_RATIO = 0.1  # a direction achieving under this fraction of its commanded cycles is dead
+WEAK_RATIO = 0.5  # a spine whose median achievement is under this is weak
 
 
 @dataclass(frozen=True)
@@ -106,7 +120,8 @@ class GolfResult:
     converged: np.ndarray  # [N] measured error within tolerance
     faults: list  # per spine: detected faults
     creep_um_per_s: np.ndarray  # [N] largest drift rate seen at rest
-    in_first_circle: np.ndarray  # [N] later positions stayed inside the first error circle
+    in_first_circle: np.ndarray  # [N] later positions stayed in the first error circle (+ tol)
+    overshoot_um: np.ndarray  # [N] furthest travel beyond the target along home -> target
     t_s: np.ndarray  # [T] instrument time of each trajectory sample
     tip_xyz_mm: np.ndarray  # [T, N, 3]
     iteration_end_s: np.ndarray  # [I] instrument time at the end of each iteration's metrology
@@ -141,7 +156,8 @@ def run_golf(
     metro = Metrology(settings.metrology_noise_um, settings.dropout, rng)
     cal = StepCalibration(nominal_steps_um, settings.metrology_noise_um)
     step_nominal = np.linalg.norm(nominal_steps_um, axis=1)  # [N, D]
-    max_cycles = int(4 * backend.patrol_mm * 1e3 / max(step_nominal.min(), 1e-3))
+    # the longest useful move is under the patrol radius; a weak spine must not stall the field
+    max_cycles = int(1.5 * backend.patrol_mm * 1e3 / max(step_nominal.min(), 1e-3))
     tol_mm = settings.stop_um * 1e-3
 
     true = [backend.tips_rel_mm()]
@@ -161,12 +177,18 @@ def run_golf(
     converged = np.zeros(n, bool)
     iterations = np.zeros(n, int)
     strikes = np.zeros(n, int)
+    n_dirs = nominal_steps_um.shape[2]
+    achieved, commanded = np.zeros((n, n_dirs)), np.zeros((n, n_dirs))
+    moved_ever = np.zeros(n, bool)
     best_err = np.full(n, np.inf)
     stale = np.zeros(n, int)
     creep = np.zeros(n)
     first_circle = np.full((n, 3), np.nan)  # centre x, y and radius of each spine's first circle
     in_circle = np.ones(n, bool)
     last = meas[0].copy()  # last valid measurement of each spine
+    reach = np.linalg.norm(np.nan_to_num(targets_mm - true[0]), axis=1)
+    approach = np.nan_to_num(targets_mm - true[0]) / np.maximum(reach, 1e-12)[:, None]
+    overshoot = np.full(n, -np.inf)  # furthest travel beyond the target along home -> target
     bar = None
     if progress:
         from tqdm import tqdm
@@ -218,7 +240,9 @@ def run_golf(
         first_circle[first, 2] = settings.error_fraction * np.linalg.norm(req[first], axis=1)
         has = np.isfinite(first_circle[:, 0])
         dist = np.linalg.norm(now_true - first_circle[:, :2], axis=1)
-        in_circle &= ~has | (dist <= first_circle[:, 2] + 1e-9)
+        in_circle &= ~has | (dist <= first_circle[:, 2] + settings.tolerance_um * 1e-3)
+        along = np.sum((now_true - true[0]) * approach, axis=1)
+        overshoot = np.maximum(overshoot, np.where(drive, along - reach, -np.inf))
         # learn the steps from what the metrology saw
         ok = go & np.isfinite(now).all(axis=1)
         idx = np.nonzero(ok)[0]
@@ -228,7 +252,22 @@ def run_golf(
         moved_meas = (now[idx] - last[idx]) * 1e3
         expected = np.einsum("kij,kj->ki", cal.nominal[idx], full)
         cal.update(idx, full, moved_meas)
-        _detect(settings, idx, moved_meas, expected, cal, step_nominal, strikes, faults, stopped)
+        rows = np.arange(len(idx))
+        basis = np.stack(
+            [cal.nominal[idx, :, dirs[idx, 0]], cal.nominal[idx, :, dirs[idx, 1]]], axis=2
+        )
+        alpha = np.linalg.solve(basis, moved_meas[:, :, None])[:, :, 0]
+        # evidence on a direction only from moves where it carried at least EVIDENCE_SHARE of
+        # the cycles: the cross-talk of a non-orthogonal other axis then stays a few percent
+        share = counts[idx] / np.maximum(counts[idx].sum(axis=1), 1)[:, None]
+        for c in range(2):
+            w = share[:, c] >= EVIDENCE_SHARE
+            np.add.at(achieved, (idx[w], dirs[idx[w], c]), alpha[rows[w], c])
+            np.add.at(commanded, (idx[w], dirs[idx[w], c]), counts[idx[w], c])
+        _detect(
+            settings, idx, moved_meas, expected, achieved, commanded, strikes, moved_ever,
+            faults, stopped,
+        )  # fmt: skip
         valid = np.isfinite(now).all(axis=1)
         last[valid] = now[valid]
         new_err = np.linalg.norm(targets_mm - last, axis=1)
@@ -236,8 +275,11 @@ def run_golf(
         stale = np.where(ok & ~improving, stale + 1, np.where(improving, 0, stale))
         best_err = np.minimum(best_err, new_err)
         for i in np.nonzero(ok & (stale >= 3) & ~stopped)[0]:
-            faults[i].append("no_progress")
-            stopped[i] = True
+            stopped[i] = True  # quantisation and noise can hold a spine just above the margin
+            if new_err[i] <= settings.tolerance_um * 1e-3:
+                converged[i] = True
+            else:
+                faults[i].append("no_progress")
         if bar is not None:
             bar.update(1)
     if bar is not None:
@@ -267,6 +309,7 @@ def run_golf(
         faults=faults,
         creep_um_per_s=creep,
         in_first_circle=in_circle,
+        overshoot_um=np.where(np.isfinite(overshoot), overshoot * 1e3, 0.0),
         t_s=np.concatenate(samples_t) if samples_t else np.zeros(0),
         tip_xyz_mm=np.concatenate(samples_xyz) if samples_xyz else np.zeros((0, n, 3)),
         iteration_end_s=np.array(iter_end),
@@ -277,37 +320,42 @@ def run_golf(
     )
 
 
-def _detect(settings, idx, moved, expected, cal, step_nominal, strikes, faults, stopped):
-    """Fault detection from one iteration's metrology (see the module docstring)."""
+def _detect(
+    settings, idx, moved, expected, achieved, commanded, strikes, moved_ever, faults, stopped
+):
+    """Fault detection from the metrology (see the module docstring).
+
+    ``achieved / commanded`` [N, D] are, per drive direction, the cycles' worth of nominal step
+    the spine really moved (the measured displacement solved in the basis of the two nominal
+    step vectors of each move) over the cycles commanded, summed over its moves.
+    """
     sigma = max(settings.metrology_noise_um, 0.1) * np.sqrt(2.0)
     exp_len = np.linalg.norm(expected, axis=1)
     got = np.linalg.norm(moved, axis=1)
     frozen = (exp_len > 30.0) & (got < np.maximum(4 * sigma, 0.1 * exp_len))
     strikes[idx] = np.where(frozen, strikes[idx] + 1, 0)
-    sizes = cal.step_sizes_um()
+    moved_ever[idx] |= (exp_len > 30.0) & ~frozen
+    axes = commanded.shape[1] // 2
     for i in idx:
         if stopped[i]:
             continue
-        if strikes[i] >= 2:
-            faults[i].append("stuck")
+        used = commanded[i] >= 20
+        ratio = achieved[i] / np.maximum(commanded[i], 1)
+        if strikes[i] >= 2 and not moved_ever[i]:
+            faults[i].append("stuck")  # frozen twice, and never seen to move
             stopped[i] = True
             continue
-        used = cal.cycles_used[i] >= 20
         if not used.any():
             continue
-        ratio = sizes[i] / np.maximum(step_nominal[i], 1e-9)
-        axis_ok = [
-            bool((ratio[2 * a : 2 * a + 2][used[2 * a : 2 * a + 2]] >= 0.5).any())
-            for a in range(cal.axes)
-        ]
-        for a in range(cal.axes):
+        for a in range(axes):
             mine = used[2 * a : 2 * a + 2]
-            dead = mine.any() and (ratio[2 * a : 2 * a + 2][mine] < 0.25).all()
-            if dead and any(axis_ok) and f"dead_axis:{a}" not in faults[i]:
+            dead = (ratio[2 * a : 2 * a + 2][mine] < DEAD_RATIO).any()
+            if dead and moved_ever[i] and f"dead_axis:{a}" not in faults[i]:
                 faults[i].append(f"dead_axis:{a}")
                 stopped[i] = True
         median = float(np.median(ratio[used]))
-        if 0.05 < median < 0.5 and not any(f.startswith(("dead_axis", "weak")) for f in faults[i]):
+        weak = DEAD_RATIO <= median < WEAK_RATIO
+        if weak and not any(f.startswith(("dead_axis", "weak")) for f in faults[i]):
             faults[i].append("weak")
 
 

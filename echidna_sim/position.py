@@ -247,6 +247,7 @@ def positioning_dict(run: PositionRun) -> dict:
                 "move_error_fraction": [float(f) for f in r.move_error_fraction[i]],
                 "move_length_um": [float(v) for v in r.move_length_um[i]],
                 "stayed_in_first_error_circle": bool(r.in_first_circle[i]),
+                "overshoot_um": float(r.overshoot_um[i]),
                 "creep_um_per_s": float(r.creep_um_per_s[i]),
                 "faults": list(dict.fromkeys(r.faults[i])),
                 "faults_injected": run.injected[i],
@@ -295,6 +296,9 @@ def positioning_dict(run: PositionRun) -> dict:
             "long_move_min_um": 20 * step,
             "stayed_in_first_error_circle_pct": (
                 100.0 * float(np.mean(r.in_first_circle[driven])) if n_driven else None
+            ),
+            "overshot_pct": (
+                100.0 * float(np.mean(r.overshoot_um[driven] > tol)) if n_driven else None
             ),
             "faulty_spines": int(sum(1 for s in spines if s["faults"])),
             "contact_events": r.events,
