@@ -61,7 +61,7 @@ def load_fast_model(preset: SpinePreset, zenith_deg: float) -> dict:
         raise InputError(f"{path}: not a fast move model of format {FORMAT!r}")
     for fit in data["fits"]:
         if abs(fit["zenith_deg"] - zenith_deg) < 1e-9:
-            if fit["preset"] != preset.to_dict():
+            if _without_zenith(fit["preset"]) != _without_zenith(preset.to_dict()):
                 raise InputError(
                     f"{path}: fitted for different values of spine preset {preset.name!r}; "
                     f"run: {refit}"
@@ -78,6 +78,12 @@ def nominal_from_fit(preset: SpinePreset, fit: dict, n: int) -> np.ndarray:
         t = np.array([np.cos(a), np.sin(a)])
         cols += [step * t, -step * t]
     return np.tile(np.stack(cols, axis=1), (n, 1, 1))
+
+
+def _without_zenith(d: dict) -> dict:
+    out = dict(d)
+    out["nonideal"] = {k: v for k, v in d["nonideal"].items() if k != "zenith_deg"}
+    return out
 
 
 class FastBackend:

@@ -1,0 +1,133 @@
+"""Validation of golf positioning on MuJoCo: the figures of issue 3's closing note.
+
+    python scripts/validate_positioning.py [--seeds 202 203 204] [--json-out FILE]
+
+For a 19-spine AESOP-like patch with the preset's default non-idealities and random targets over
+the patrol disc: the share of spines within 10 um, iterations and instrument time to configure
+(beside AESOP's 10 um in under a minute), the distribution of move errors as a fraction of the
+requested move and the share above e = 0.25 (the allocator's assumption), and overshoots.  The
+same patch with the naive scheme (paper Figure 1a), with a three-axis drive at 120 deg, tilted
+to 60 deg zenith distance, and an FMOS-like patch; then the fast model against these MuJoCo runs
+(two-sample KS).  Medians over seeds where several are given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+
+import numpy as np
+from scipy.stats import ks_2samp
+
+from echidna_sim.golf import GolfSettings
+from echidna_sim.patch import run_patch
+from echidna_sim.spine_model import load_spine_preset
+
+
+def summary(run, e: float, step_um: float) -> dict:
+    r = run.result
+    fr = run.move_fractions()
+    lengths = np.array([v for vs in r.move_length_um for v in vs])
+    first = np.array([f[0] for f in r.move_error_fraction if f])
+    long = lengths >= 20 * step_um
+    err = run.final_error_um
+    return {
+        "within_10um_pct": 100 * float(np.mean(err <= 10.0)),
+        "final_error_um_median": float(np.median(err)),
+        "final_error_um_max": float(err.max()),
+        "iterations_median": float(np.median(r.iterations_used)),
+        "iterations_max": int(r.iterations_used.max()),
+        "instrument_s": r.instrument_s,
+        "wall_s": r.wall_s,
+        "real_time_factor": r.sim_s / r.wall_s,
+        "moves": int(fr.size),
+        "move_error_fraction_median": float(np.median(fr)),
+        "move_error_fraction_p90": float(np.percentile(fr, 90)),
+        "move_error_fraction_max": float(fr.max()),
+        "moves_above_e_pct": 100 * float(np.mean(fr > e)),
+        "long_moves_above_e_pct": 100 * float(np.mean(fr[long] > e)) if long.any() else None,
+        "first_move_error_fraction_median": float(np.median(first)),
+        "first_move_error_fraction_max": float(first.max()),
+        "overshoot_over_10um_pct": 100 * float(np.mean(r.overshoot_um > 10.0)),
+        "faults": sorted({f for fs in r.faults for f in fs}),
+        "contact_events": len(r.events),
+    }
+
+
+def median_of(rows: list[dict]) -> dict:
+    out = {}
+    for key, value in rows[0].items():
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            vals = [r[key] for r in rows if r[key] is not None]
+            out[key] = statistics.median(vals) if vals else None
+        else:
+            out[key] = sorted({v for r in rows for v in (r[key] or [])})
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[202, 203, 204])
+    ap.add_argument("--spines", type=int, default=19)
+    ap.add_argument("--json-out")
+    args = ap.parse_args(argv)
+    aesop = load_spine_preset("aesop")
+    e = 0.25
+    step = aesop.drive.amplitude_um * aesop.geometry.lever_ratio
+    cases = {
+        "aesop golf": (aesop, GolfSettings()),
+        "aesop naive": (aesop, GolfSettings(scheme="naive")),
+        "aesop golf, 3 axes at 120 deg": (aesop.replace("drive", axes=3), GolfSettings()),
+        "aesop golf, zenith 60 deg": (aesop.replace("nonideal", zenith_deg=60.0), GolfSettings()),
+        "fmos golf": (load_spine_preset("fmos"), GolfSettings()),
+    }
+    results, runs = {}, {}
+    for name, (preset, settings) in cases.items():
+        rows = []
+        for seed in args.seeds:
+            run = run_patch(preset, args.spines, seed, backend="mujoco", settings=settings)
+            rows.append(summary(run, e, step))
+            runs.setdefault(name, []).append(run)
+        results[name] = median_of(rows)
+        r = results[name]
+        print(
+            f"{name:<32} within 10 um {r['within_10um_pct']:5.1f}%  iterations "
+            f"{r['iterations_median']:.0f} (max {r['iterations_max']:.0f})  configure "
+            f"{r['instrument_s']:5.1f} s  move error median {r['move_error_fraction_median']:.3f}"
+            f" p90 {r['move_error_fraction_p90']:.3f}  above e {r['moves_above_e_pct']:.1f}% "
+            f"(long moves {r['long_moves_above_e_pct']}%)  first moves median "
+            f"{r['first_move_error_fraction_median']:.3f}  overshoot>10um "
+            f"{r['overshoot_over_10um_pct']:.1f}%  RTF {r['real_time_factor']:.3f}  faults "
+            f"{r['faults']}",
+            flush=True,
+        )
+    mj = runs["aesop golf"]
+    fast = run_patch(aesop, 1000, 99, backend="fast")
+    pooled = {
+        "move_error_fraction": np.concatenate([r.move_fractions() for r in mj]),
+        "final_error_um": np.concatenate([r.final_error_um for r in mj]),
+        "first_move_error_fraction": np.array(
+            [f[0] for r in mj for f in r.result.move_error_fraction]
+        ),
+    }
+    fast_stats = {
+        "move_error_fraction": fast.move_fractions(),
+        "final_error_um": fast.final_error_um,
+        "first_move_error_fraction": np.array([f[0] for f in fast.result.move_error_fraction]),
+    }
+    ks = {}
+    for key in pooled:
+        test = ks_2samp(fast_stats[key], pooled[key])
+        ks[key] = {"statistic": float(test.statistic), "pvalue": float(test.pvalue)}
+        print(f"fast vs MuJoCo, {key}: KS D = {test.statistic:.3f}, p = {test.pvalue:.3f}")
+    results["fast_vs_mujoco_ks"] = ks
+    if args.json_out:
+        with open(args.json_out, "w") as fh:
+            json.dump(results, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
