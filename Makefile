@@ -17,6 +17,8 @@ demo: $(STAMP)
 	rm -rf $(DEMO_OUT)
 	$(BIN)/echidna-sim allocate --geometry desi-echidna --catalog poisson --field-deg 0.4 \
 		--passes 5 --seed 1 --exact --out $(DEMO_OUT)/allocation
+	$(BIN)/echidna-sim position --allocation $(DEMO_OUT)/allocation --pass 1 --spines 19 \
+		--seed 1 --no-progress --out $(DEMO_OUT)/position
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

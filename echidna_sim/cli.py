@@ -1,6 +1,7 @@
 """The ``echidna-sim`` command line; ``main(argv)`` takes its arguments, so tests drive it.
 
-Bad input of any kind prints one line ``echidna-sim: error: ...`` and exits with code 2.
+Bad input of any kind prints one line ``echidna-sim: error: ...`` and exits with code 2; a
+simulation that blows up prints ``echidna-sim: simulation failed: ...`` and exits with code 3.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from .cli_physics import (
     run_position_command,
     run_stepsize,
 )
+from .errors import SimulationError
 
 __all__ = ["main", "build_parser"]
 
@@ -253,6 +255,9 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, UnicodeDecodeError) as exc:
         print(f"echidna-sim: error: {exc}".splitlines()[0], file=sys.stderr)
         return 2
+    except SimulationError as exc:
+        print(f"echidna-sim: simulation failed: {exc}", file=sys.stderr)
+        return 3
     except KeyboardInterrupt:
         print("echidna-sim: interrupted", file=sys.stderr)
         return 130

@@ -138,6 +138,12 @@ def add_position_parser(sub) -> None:
     p.add_argument("--zenith-deg", type=float, help="zenith distance of the focal plane, deg")
     p.add_argument("--tolerance-um", type=float, default=10.0)
     p.add_argument("--error-fraction", type=float, default=0.25, help="golf's e (default 0.25)")
+    p.add_argument(
+        "--golf-moves",
+        type=int,
+        default=0,
+        help="shorten only the first K moves (paper text: 2); 0 = every move (default)",
+    )
     p.add_argument("--max-iterations", type=int, default=12)
     p.add_argument("--metrology-noise-um", type=float, default=2.0, help="rms per axis")
     p.add_argument("--dropout", type=float, default=0.01, help="chance a tip is not measured")
@@ -186,6 +192,7 @@ def run_position_command(args) -> int:
         dropout=args.dropout,
         metrology_s=args.metrology_s,
         record_every=args.record_every,
+        golf_moves=args.golf_moves,
     )
     cfg = PositionConfig(
         allocation=args.allocation,
@@ -232,7 +239,13 @@ def format_position(run) -> str:
             f"move error / move length: median {mf['median']:.3f}, p95 {mf['p95']:.3f}, max "
             f"{mf['max']:.3f}; above e = {cfg.golf.error_fraction:g}: "
             f"{t['moves_above_error_fraction']} of {mf['n']} moves "
-            f"({t['moves_above_error_fraction_pct']:.1f}%)"
+            f"({t['moves_above_error_fraction_pct']:.1f}%"
+            + (
+                f"; of moves over {t['long_move_min_um']:.0f} um, "
+                f"{t['long_moves_above_error_fraction_pct']:.1f}%)"
+                if t["long_moves_above_error_fraction_pct"] is not None
+                else ")"
+            )
         )
     lines.append(
         f"wall {t['wall_seconds']:.1f} s, simulated {t['simulated_seconds']:.2f} s, "

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import SimulationError
 from .nonideal import SpineParams
 from .spine_model import SpinePreset, spine_spec
 
@@ -42,10 +43,6 @@ __all__ = [
 CONTACT_FORCE_BAND = (0.25, 4.0)
 STUCK_TORQUE_FACTOR = 20.0  # a locked mount holds 20x the drive's friction torque
 REST_CHUNK = 100  # steps between re-prescriptions of a resting seat
-
-
-class SimulationError(RuntimeError):
-    """The simulation blew up (NaN, instability); it is never continued silently."""
 
 
 def build_field_spec(preset: SpinePreset, pivots_mm: np.ndarray, zenith_deg: float = 0.0):

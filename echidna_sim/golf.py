@@ -4,9 +4,14 @@
 Golf: from the measured tip ``P`` towards the target ``T`` (distance ``D``) the request is
 ``R = (T - P) / (1 + e)``, so that the target lies on the edge of the uncertainty circle of
 radius ``e |R|`` centred on the requested position, on the line ``PT``: the spine cannot overshoot.
-Naive: ``R = T - P``.  Every iteration all spines that still need it move at once, then the
-metrology measures every tip (Gaussian noise per axis, random dropouts: a spine not seen is not
-moved that iteration), and the step calibration learns from what it saw.  A spine stops when its
+Naive: ``R = T - P``.  ``golf_moves = k > 0`` shortens only the first k moves and aims later ones
+straight at the target (the paper's text: "the first two moves ... are deliberately made
+shorter"); the default 0 shortens every move, as Figure 1b's caption and the allocator's
+envelopes (``allocator/envelopes.py``) assume.
+
+Every iteration all spines that still need it move at once, then the metrology measures every
+tip (Gaussian noise per axis, random dropouts: a spine not seen is not moved that iteration),
+and the step calibration learns from what it saw.  A spine stops when its
 measured error is within the tolerance less a noise margin (``stop_um``), or at the iteration
 limit.
 
@@ -61,6 +66,7 @@ class GolfSettings:
     creep_tol_um: float = 1.0
     record_every: int = 4  # trajectory sample every this many cycles
     stop_margin_sigma: float = 2.0  # stop at measured error <= tolerance - this x noise
+    golf_moves: int = 0  # moves shortened by golf: 0 = every move (the allocator's envelopes)
 
     @property
     def stop_um(self) -> float:
@@ -83,6 +89,7 @@ class GolfSettings:
             "creep_tol_um": self.creep_tol_um > 0,
             "record_every": isinstance(self.record_every, int) and self.record_every >= 1,
             "stop_margin_sigma": self.stop_margin_sigma >= 0,
+            "golf_moves": isinstance(self.golf_moves, int) and self.golf_moves >= 0,
         }
         for key, ok in checks.items():
             value = getattr(self, key)
@@ -131,11 +138,16 @@ class GolfResult:
     events: list = field(default_factory=list)
 
 
-def _requests(settings: GolfSettings, meas: np.ndarray, target: np.ndarray) -> np.ndarray:
+def _requests(
+    settings: GolfSettings, meas: np.ndarray, target: np.ndarray, moves_made: np.ndarray
+) -> np.ndarray:
     delta = target - meas
-    if settings.scheme == "golf":
-        return delta / (1.0 + settings.error_fraction)
-    return delta
+    if settings.scheme == "naive":
+        return delta
+    short = np.ones(len(delta), bool)
+    if settings.golf_moves > 0:
+        short = moves_made < settings.golf_moves
+    return np.where(short[:, None], delta / (1.0 + settings.error_fraction), delta)
 
 
 def run_golf(
@@ -204,7 +216,7 @@ def run_golf(
         if not go.any() and not (~stopped & ~backend.halted).any():
             break
         req = np.full((n, 2), np.nan)
-        req[go] = _requests(settings, last[go], targets_mm[go])
+        req[go] = _requests(settings, last[go], targets_mm[go], iterations[go])
         dirs, counts = cal.plan(np.nan_to_num(req) * 1e3, max_cycles)
         counts[~go] = 0
         starts = true[-1]

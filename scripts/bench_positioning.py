@@ -61,9 +61,7 @@ def main(argv=None) -> int:
             key = "islands_on" if islands else "islands_off"
             row[key] = {
                 "rtf_median": statistics.median(r["rtf"] for r in runs),
-                "us_per_spine_step_median": statistics.median(
-                    r["us_per_spine_step"] for r in runs
-                ),
+                "us_per_spine_step_median": statistics.median(r["us_per_spine_step"] for r in runs),
                 "contact_events": sum(r["events"] for r in runs),
             }
         out["mujoco"].append(row)

@@ -79,6 +79,7 @@ def main(argv=None) -> int:
     cases = {
         "aesop golf": (aesop, GolfSettings()),
         "aesop naive": (aesop, GolfSettings(scheme="naive")),
+        "aesop golf, first 2 moves only": (aesop, GolfSettings(golf_moves=2)),
         "aesop golf, 3 axes at 120 deg": (aesop.replace("drive", axes=3), GolfSettings()),
         "aesop golf, zenith 60 deg": (aesop.replace("nonideal", zenith_deg=60.0), GolfSettings()),
         "fmos golf": (load_spine_preset("fmos"), GolfSettings()),

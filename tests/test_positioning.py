@@ -225,3 +225,23 @@ def test_model_warnings_are_absent_in_a_field(aesop):
     sim.run([np.zeros(20, int)] * 7)
     assert all(w.number == 0 for w in sim.data.warning)
     assert isinstance(sim.model, mujoco.MjModel)
+
+
+def test_three_axis_drive_positions(aesop):
+    three = aesop.replace("drive", axes=3)
+    run = run_patch(three, 2, 12, settings=GolfSettings(max_iterations=3))
+    r = run.result
+    start = np.hypot(*run.targets_mm.T) * 1e3
+    assert np.all(run.final_error_um < 0.01 * start)
+    assert not any(r.faults[i] for i in range(2) if r.converged[i])
+
+
+def test_fast_model_refuses_a_preset_it_was_not_fitted_for(aesop):
+    from allocator import InputError
+    from echidna_sim.fast_model import load_fast_model
+
+    with pytest.raises(InputError, match="fit_fast_model.py"):
+        load_fast_model(aesop.replace("contact", friction=0.3), 0.0)
+    with pytest.raises(InputError, match="no fit at zenith 30"):
+        load_fast_model(aesop, 30.0)
+    assert load_fast_model(aesop.replace("nonideal", zenith_deg=60.0), 60.0)["zenith_deg"] == 60

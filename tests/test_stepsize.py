@@ -178,3 +178,21 @@ def test_stepsize_cli_bad_input_exit_2(args, match, capsys):
     assert main(["stepsize", *args]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and match in err
+
+
+def test_rigid_coulomb_reference_includes_gravity_at_zenith_distance(aesop):
+    tilted = aesop.replace("nonideal", zenith_deg=60.0)
+    for reverse in (False, True):
+        r = measure_step(tilted, cycles=8, reverse=reverse)
+        assert not r.events
+        assert r.step_um == pytest.approx(r.reference_step_um, rel=0.02)
+    level = measure_step(aesop, cycles=8)
+    assert abs(measure_step(tilted, cycles=8).step_um - level.step_um) > 0.05 * level.step_um
+
+
+def test_three_axis_drive_steps_along_its_first_axis(aesop):
+    three = aesop.replace("drive", axes=3)
+    r = measure_step(three, cycles=6)
+    assert r.step_um == pytest.approx(r.reference_step_um, rel=0.02)
+    with pytest.raises(InputError, match="three axes"):
+        measure_step(three, axis="y", cycles=4)
