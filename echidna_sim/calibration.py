@@ -14,7 +14,19 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["StepCalibration", "direction_pairs"]
+__all__ = ["StepCalibration", "direction_pairs", "design_step_matrix"]
+
+
+def design_step_matrix(step_um: float, axes: int, n: int) -> np.ndarray:
+    """[n, 2, D] design step vectors: ``step_um`` along each nominal axis, + and - directions
+    (direction j drives axis j // 2, + for even j); the calibration's starting point."""
+    from .nonideal import nominal_axis_angles
+
+    cols = []
+    for a in nominal_axis_angles(axes):
+        t = np.array([np.cos(a), np.sin(a)])
+        cols += [step_um * t, -step_um * t]
+    return np.tile(np.stack(cols, axis=1), (n, 1, 1))
 
 
 def direction_pairs(axes: int) -> np.ndarray:
@@ -50,6 +62,8 @@ class StepCalibration:
 
     def update(self, idx: np.ndarray, counts: np.ndarray, moved_um: np.ndarray) -> None:
         """Learn from spines ``idx`` that ran ``counts`` [k, D] cycles and moved ``moved_um``."""
+        moved = counts.sum(axis=1) > 0  # a spine that ran no cycle teaches nothing
+        idx, counts, moved_um = idx[moved], counts[moved], moved_um[moved]
         if len(idx) == 0:
             return
         S, P, lam = self.S[idx], self.P[idx], self.forgetting
@@ -96,7 +110,11 @@ class StepCalibration:
         counts = np.maximum(np.nan_to_num(counts), 0.0)
         total = counts.sum(axis=1)
         scale = np.where(total > max_cycles, max_cycles / np.maximum(total, 1e-12), 1.0)
-        return dirs, np.rint(counts * scale[:, None]).astype(int)
+        scaled = counts * scale[:, None]
+        rounded = np.rint(scaled)
+        over = rounded.sum(axis=1) > max_cycles
+        rounded[over] = np.floor(scaled[over])  # rounding must not push past the cap
+        return dirs, rounded.astype(int)
 
     def step_sizes_um(self) -> np.ndarray:
         """Estimated step length per direction [N, D]."""

@@ -1,7 +1,8 @@
 """The fast move model: a statistical model of each spine's steps, fitted from MuJoCo runs.
 
-What MuJoCo shows (``fit_from_mujoco``): a spine's step per cycle in drive direction j is, to
-well under a nanometre from cycle to cycle, a fixed vector ``s_j`` whose length and angle differ
+What MuJoCo shows (``fit_from_mujoco``): a spine's step per cycle in drive direction j is, to a
+few nanometres from cycle to cycle (the largest scatter of any spine and coordinate is stored
+as ``jitter_um``), a fixed vector ``s_j`` whose length and angle differ
 from the design by the piezo gain, the +/- asymmetry, the axis angle error and the friction and
 preload of that spine (which change how much the ball lags and slips), and whose length changes
 linearly with the tip's offset in the patrol area.  The fit measures, on a MuJoCo field with the
@@ -18,7 +19,7 @@ The fast backend draws spines from that distribution and moves them analytically
 ``n1`` cycles in ``j1`` and ``n2`` in ``j2`` displaces the tip by ``n1 s_j1 + n2 s_j2`` with the
 gains evaluated at the path's midpoint, plus jitter growing as sqrt(cycles); the path is the
 straight line, sampled like the MuJoCo trajectories.  Faults are applied as in ``nonideal``.
-``tests/test_fast_model.py`` checks it against held-out MuJoCo runs (two-sample KS).
+``tests/test_positioning.py`` checks it against held-out MuJoCo runs (two-sample KS).
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import numpy as np
 
 from allocator import InputError
 
+from .calibration import design_step_matrix
 from .field import MoveRecord
 from .nonideal import WEAK_GAIN, nominal_axis_angles
 from .spine_model import SpinePreset, models_dir
@@ -53,13 +55,22 @@ def fast_model_path(preset_name: str) -> Path:
 def load_fast_model(preset: SpinePreset, zenith_deg: float) -> dict:
     """The fitted model of ``preset`` at ``zenith_deg`` (an error names the refit command)."""
     path = fast_model_path(preset.name)
-    refit = f"python scripts/fit_fast_model.py --spine {preset.name} --zenith-deg {zenith_deg:g}"
+    refit = (
+        f"python scripts/fit_fast_model.py --spine {preset.name} (or its TOML file) "
+        f"--zenith-deg {zenith_deg:g}"
+    )
     if not path.is_file():
         raise InputError(f"no fast move model for spine {preset.name!r} ({path}); run: {refit}")
-    data = json.loads(path.read_text())
-    if data.get("format") != FORMAT:
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as exc:
+        raise InputError(f"{path}: unreadable fast move model ({exc}); run: {refit}") from None
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise InputError(f"{path}: not a fast move model of format {FORMAT!r}")
-    for fit in data["fits"]:
+    fits = data.get("fits")
+    if not isinstance(fits, list) or not all(_is_fit(f) for f in fits):
+        raise InputError(f"{path}: malformed fits; run: {refit}")
+    for fit in fits:
         if abs(fit["zenith_deg"] - zenith_deg) < 1e-9:
             if _without_zenith(fit["preset"]) != _without_zenith(preset.to_dict()):
                 raise InputError(
@@ -72,12 +83,15 @@ def load_fast_model(preset: SpinePreset, zenith_deg: float) -> dict:
 
 def nominal_from_fit(preset: SpinePreset, fit: dict, n: int) -> np.ndarray:
     """[n, 2, D] design step vectors (the calibration's start) from the fit's nominal step."""
-    step = fit["nominal_step_um"]
-    cols = []
-    for a in nominal_axis_angles(preset.drive.axes):
-        t = np.array([np.cos(a), np.sin(a)])
-        cols += [step * t, -step * t]
-    return np.tile(np.stack(cols, axis=1), (n, 1, 1))
+    return design_step_matrix(fit["nominal_step_um"], preset.drive.axes, n)
+
+
+_FIT_KEYS = ("preset", "zenith_deg", "nominal_step_um", "log_gain_mean", "log_gain_cov",
+             "angle_sigma_rad", "position_gain_per_patrol", "jitter_um")  # fmt: skip
+
+
+def _is_fit(fit) -> bool:
+    return isinstance(fit, dict) and all(k in fit for k in _FIT_KEYS)
 
 
 def _without_zenith(d: dict) -> dict:
@@ -255,20 +269,27 @@ def fit_from_mujoco(
     sub = FieldSim(preset, pivots[:k], params.subset(np.arange(k)), zenith_deg=zenith_deg)
     home_sub = home[:k]
     offset_mm = offset_fraction * preset.geometry.patrol_radius_mm
-    grads = np.zeros((k, 2))
-    for axis, direction in enumerate((0, 2)):
+    patrol = preset.geometry.patrol_radius_mm
+    offsets, changes = [], []
+    for direction in (0, 2):  # the + directions of axes 0 and 1 (90 or 120 deg apart)
         out_len = np.linalg.norm(home_sub[:, :, direction], axis=1)
         n_go = np.rint(offset_mm * 1e3 / np.maximum(out_len, 1e-3)).astype(int)
         sub.run([np.full(c, direction) for c in n_go], record_every=64)
         here = sub.tips_rel_mm()
         there, _ = _measure_steps(sub, n_cycles)
         ratio = np.linalg.norm(there, axis=1) / np.linalg.norm(home_sub, axis=1)
-        change = np.median(ratio, axis=1) - 1.0  # the gain change at this offset
-        grads[:, axis] = change / (here[:, axis] / preset.geometry.patrol_radius_mm)
+        offsets.append(here / patrol)
+        changes.append(np.median(ratio, axis=1) - 1.0)  # the gain change at this offset
         back = direction + 1
         back_len = np.linalg.norm(there[:, :, back], axis=1)
         n_back = np.rint(np.linalg.norm(here, axis=1) * 1e3 / np.maximum(back_len, 1e-3))
         sub.run([np.full(int(c), back) for c in n_back], record_every=64)
+    # gain change = offset . gradient at both offsets: a 2 x 2 system per spine
+    basis = np.stack(offsets, axis=1)  # [k, 2 offsets, 2 coords]
+    rhs = np.stack(changes, axis=1)  # [k, 2]
+    solvable = np.abs(np.linalg.det(basis)) > 1e-3
+    grads = np.zeros((k, 2))
+    grads[solvable] = np.linalg.solve(basis[solvable], rhs[solvable][:, :, None])[:, :, 0]
     events += len(sub.events)
     log_gain = np.log(np.linalg.norm(home, axis=1) / step)
     angles = []

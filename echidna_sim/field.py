@@ -11,8 +11,8 @@ phase (``ramp_ms``), a fast phase (``return_ms``) and a dwell.  A spine moving i
 the ball sticks, then slips, and the tip steps by about ``+t * a * length / radius``.  The seat
 (piezo tube top) is a carriage on two slide joints with a large armature; at every phase boundary
 its position and velocity are set to the waveform's, and between boundaries contact forces change
-that velocity by under 1e-3 (``max_seat_velocity_error`` measures it).  ``prescribe="step"``
-instead sets them before every time step (slower; the test compares the two).
+that velocity by under 2e-4 of itself (``max_seat_velocity_error`` measures it, every phase).
+``prescribe="step"`` instead sets them before every time step (slower; the test compares the two).
 
 Monitoring.  At the end of every slow phase and after every step of every fast phase (where the
 seat's velocity jumps), each driven spine's ball-seat contact must exist and carry a normal force
@@ -27,6 +27,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from allocator import InputError
 
 from .errors import SimulationError
 from .nonideal import SpineParams
@@ -43,6 +45,7 @@ __all__ = [
 CONTACT_FORCE_BAND = (0.25, 4.0)
 STUCK_TORQUE_FACTOR = 20.0  # a locked mount holds 20x the drive's friction torque
 REST_CHUNK = 100  # steps between re-prescriptions of a resting seat
+PHASE_TOLERANCE = 0.02  # a waveform phase may differ from its whole number of steps by 2%
 
 
 def build_field_spec(preset: SpinePreset, pivots_mm: np.ndarray, zenith_deg: float = 0.0):
@@ -152,6 +155,17 @@ class FieldSim:
         self.n_fast = max(1, round(d.return_ms * 1e-3 / dt))
         self.n_dwell = max(0, round(d.period_s / dt) - self.n_slow - self.n_fast)
         self.cycle_s = (self.n_slow + self.n_fast + self.n_dwell) * dt
+        for label, want_s, n_steps in (
+            ("ramp_ms", d.ramp_ms * 1e-3, self.n_slow),
+            ("return_ms", d.return_ms * 1e-3, self.n_fast),
+            ("1 / rate_hz", d.period_s, self.n_slow + self.n_fast + self.n_dwell),
+        ):
+            if abs(n_steps * dt - want_s) > PHASE_TOLERANCE * want_s:
+                raise InputError(
+                    f"spine preset {preset.name!r}: time step {dt:g} s cannot resolve "
+                    f"{label} = {want_s * 1e3:g} ms (it would run {n_steps * dt * 1e3:g} ms); "
+                    "use a time step that divides it"
+                )
         self.halted = np.zeros(self.n, bool)  # spines stopped after a contact fault
         self.events: list[dict] = []
         self.max_seat_velocity_error = 0.0
@@ -239,6 +253,7 @@ class FieldSim:
                     self._set_seat(start_m + vel_ms * (k * dt), vel_ms)
                 self.step(1)
                 self._check_contacts(watch, where)
+            self._track_seat_velocity(vel_ms)
             return
         if self.prescribe == "step":
             dt = self.model.opt.timestep
@@ -248,6 +263,10 @@ class FieldSim:
             return
         self._set_seat(start_m, vel_ms)
         self.step(n_steps)
+        self._track_seat_velocity(vel_ms)
+
+    def _track_seat_velocity(self, vel_ms) -> None:
+        """Largest relative drift of the seats' velocity from the prescribed one, so far."""
         d = self.data
         v = np.stack([d.qvel[self.vx], d.qvel[self.vy]], axis=1)
         scale = np.abs(vel_ms).max()

@@ -117,7 +117,7 @@ class Metrology:
 @dataclass
 class GolfResult:
     settings: GolfSettings
-    requested_xy_mm: np.ndarray  # [I, N, 2] requested tip offsets from home (NaN: not moved)
+    requested_xy_mm: np.ndarray  # [I, N, 2] requested tip positions, offsets from home (NaN: idle)
     measured_xy_mm: np.ndarray  # [I + 1, N, 2] metrology after each iteration (0: start)
     true_xy_mm: np.ndarray  # [I + 1, N, 2]
     cycles: np.ndarray  # [I, N] cycles driven
@@ -177,9 +177,10 @@ def run_golf(
     samples_t, samples_xyz = [], []
     t_sim0 = backend.time_s
 
-    def keep(rec):
-        samples_t.append(rec.t - t_sim0 + metro.exposures * settings.metrology_s)
-        samples_xyz.append(rec.tip_xyz_mm)
+    def keep(rec, skip_first=False):
+        k = 1 if skip_first else 0  # a rest's first sample repeats the move's last
+        samples_t.append(rec.t[k:] - t_sim0 + metro.exposures * settings.metrology_s)
+        samples_xyz.append(rec.tip_xyz_mm[k:])
 
     requested, cycles_hist, iter_end = [], [], []
     fractions = [[] for _ in range(n)]
@@ -224,8 +225,8 @@ def run_golf(
         keep(rec)
         mid = backend.rest(0.5 * settings.settle_ms * 1e-3)
         end = backend.rest(0.5 * settings.settle_ms * 1e-3)
-        keep(mid)
-        keep(end)
+        keep(mid, skip_first=True)
+        keep(end, skip_first=True)
         drift = np.linalg.norm(end.tip_xyz_mm[-1, :, :2] - end.tip_xyz_mm[0, :, :2], axis=1)
         rate = drift * 1e3 / max(end.sim_s, 1e-12)  # um/s
         creep = np.maximum(creep, rate)
@@ -233,7 +234,7 @@ def run_golf(
         now = metro.measure(now_true)
         true.append(now_true)
         meas.append(now)
-        requested.append(req)
+        requested.append(last + req)  # requested positions (offsets from home); NaN: not moved
         cyc = np.zeros(n, int)
         cyc[go] = counts[go].sum(axis=1)
         cycles_hist.append(cyc)
@@ -247,7 +248,7 @@ def run_golf(
             fractions[i].append(miss / length if length > 0 else 0.0)
         # the first error circle (Figure 1b) and whether later positions stay in it
         first = go & np.isnan(first_circle[:, 0])
-        centre = starts + np.nan_to_num(req)
+        centre = last + np.nan_to_num(req)  # the requested position (Figure 1b)
         first_circle[first, :2] = centre[first]
         first_circle[first, 2] = settings.error_fraction * np.linalg.norm(req[first], axis=1)
         has = np.isfinite(first_circle[:, 0])
@@ -256,7 +257,7 @@ def run_golf(
         along = np.sum((now_true - true[0]) * approach, axis=1)
         overshoot = np.maximum(overshoot, np.where(drive, along - reach, -np.inf))
         # learn the steps from what the metrology saw
-        ok = go & np.isfinite(now).all(axis=1)
+        ok = go & np.isfinite(now).all(axis=1) & ~backend.halted
         idx = np.nonzero(ok)[0]
         full = np.zeros((len(idx), cal.S.shape[2]))
         full[np.arange(len(idx)), dirs[idx, 0]] += counts[idx, 0]
@@ -321,7 +322,7 @@ def run_golf(
         faults=faults,
         creep_um_per_s=creep,
         in_first_circle=in_circle,
-        overshoot_um=np.where(np.isfinite(overshoot), overshoot * 1e3, 0.0),
+        overshoot_um=np.where(np.isfinite(overshoot), np.maximum(overshoot, 0.0) * 1e3, 0.0),
         t_s=np.concatenate(samples_t) if samples_t else np.zeros(0),
         tip_xyz_mm=np.concatenate(samples_xyz) if samples_xyz else np.zeros((0, n, 3)),
         iteration_end_s=np.array(iter_end),

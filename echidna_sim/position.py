@@ -80,11 +80,19 @@ def load_pass(cfg: PositionConfig) -> PassSelection:
             raise InputError(f"--allocation {folder}: missing {name} (not an allocation folder?)")
     try:
         summary = json.loads((folder / "summary.json").read_text())
-        positioner = summary["positioner"]
-        homes = Table.read(folder / "homes.fits")
-        alloc = Table.read(folder / "allocation.fits")
-    except (KeyError, ValueError, OSError) as exc:
-        raise InputError(f"--allocation {folder}: unreadable allocation ({exc})") from None
+    except (ValueError, OSError) as exc:
+        raise InputError(f"{folder / 'summary.json'}: unreadable ({exc})") from None
+    positioner = summary.get("positioner") if isinstance(summary, dict) else None
+    if not isinstance(positioner, dict):
+        raise InputError(f"{folder / 'summary.json'}: no 'positioner' table (not an allocation?)")
+    tables = {}
+    for name in ("homes.fits", "allocation.fits"):
+        try:
+            tables[name] = Table.read(folder / name, format="fits")
+        except Exception as exc:  # astropy raises many types for a file that is not FITS
+            msg = f"{folder / name}: unreadable FITS table ({exc})".splitlines()[0]
+            raise InputError(msg) from None
+    homes, alloc = tables["homes.fits"], tables["allocation.fits"]
     for table, name, cols in (
         (homes, "homes.fits", ("PASS", "SPINE", "HOME_X_MM", "HOME_Y_MM", "DISABLED")),
         (alloc, "allocation.fits", ("PASS", "SPINE", "TARGETID", "X_MM", "Y_MM")),
@@ -229,7 +237,7 @@ def positioning_dict(run: PositionRun) -> dict:
     e = cfg.golf.error_fraction
     fractions = np.array([f for fs in r.move_error_fraction for f in fs])
     lengths = np.array([v for vs in r.move_length_um for v in vs])
-    step = preset.drive.amplitude_um * preset.geometry.lever_ratio
+    step = preset.drive.amplitude_um * preset.geometry.lever_ratio  # tip travel while stuck
     long = lengths >= 20 * step
     spines = []
     for i in range(len(sel.spine)):

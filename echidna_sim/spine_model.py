@@ -27,10 +27,8 @@ __all__ = [
     "load_spine_preset",
     "spine_spec",
     "spine_shape",
-    "MIN_MUJOCO_VERSION",
 ]
 
-MIN_MUJOCO_VERSION = "3.3.0"
 N_TUBE_SECTIONS = 4  # spine.xml's tube_1..tube_4
 # Contact time constant 2 x timestep (DESIGN.md) with damping ratio 5.  MuJoCo's contact stiffness
 # falls as 1/dampratio^2, so 5 sets the ball's equilibrium indentation to ~0.18 um at 0.5 N, close
@@ -73,7 +71,7 @@ class SpineGeometry:
     patrol_radius_mm: float = 11.5
     ball_radius_mm: float = 4.0
     tube_base_radius_mm: float = 1.5
-    tube_tip_radius_mm: float = 0.75
+    tube_tip_radius_mm: float = 0.45
     tube_mass_g: float = 0.73
     ferrule_radius_mm: float = 0.45
     ferrule_length_mm: float = 10.0

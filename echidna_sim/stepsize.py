@@ -81,12 +81,15 @@ def spine_constants(sim: FieldSim, spine: int = 0, axis: int = 0) -> dict:
     }
 
 
-def reference_for(sim: FieldSim, amplitude_um: float, n_cycles: int, reverse: bool) -> np.ndarray:
-    """Reference steps (um) for spine 0 of ``sim`` with its friction, preload and waveform."""
-    c = spine_constants(sim)
+def reference_for(
+    sim: FieldSim, amplitude_um: float, n_cycles: int, reverse: bool, axis: int = 0
+) -> np.ndarray:
+    """Reference steps (um) for spine 0 of ``sim`` driven along ``axis`` (0 = x, 1 = y) with its
+    friction, preload and waveform."""
+    c = spine_constants(sim, axis=axis)
     dt = sim.model.opt.timestep
     p = sim.params
-    a_um = max(amplitude_um - p.dead_zone_um[0], 0.0) * p.gain[0, 0]
+    a_um = max(amplitude_um - p.dead_zone_um[0], 0.0) * p.gain[0, 2 * axis]
     return reference_steps_um(
         c["inertia_kgm2"],
         sim.radius_mm * 1e-3,
@@ -128,8 +131,8 @@ def measure_step(
     rec = sim.run([np.full(cycles, direction[0])], record_every=1, reverse=reverse)
     along = rec.tip_xyz_mm[:, 0, k] * 1e3
     steps = np.diff(along)
-    if with_reference:  # an ideal spine's y axis is its x axis turned by 90 degrees
-        ref = reference_for(sim, preset.drive.amplitude_um, cycles, reverse)
+    if with_reference:
+        ref = reference_for(sim, preset.drive.amplitude_um, cycles, reverse, axis=k)
         ref_step = float(np.mean(ref[1:]))
     else:
         ref_step = float("nan")
@@ -177,12 +180,6 @@ _NOMINAL_CACHE: dict[str, float] = {}
 
 def nominal_step_matrix(preset: SpinePreset, n: int) -> np.ndarray:
     """[n, 2, D] design step vectors per drive direction, the calibration's starting point."""
-    from .nonideal import nominal_axis_angles
+    from .calibration import design_step_matrix
 
-    step = nominal_step_um(preset)
-    ang = nominal_axis_angles(preset.drive.axes)
-    cols = []
-    for a in ang:
-        t = np.array([np.cos(a), np.sin(a)])
-        cols += [step * t, -step * t]
-    return np.tile(np.stack(cols, axis=1), (n, 1, 1))
+    return design_step_matrix(nominal_step_um(preset), preset.drive.axes, n)

@@ -43,6 +43,7 @@ def main() -> None:
     with os.fdopen(fd, "w") as fh:
         json.dump(data, fh, indent=1)
         fh.write("\n")
+    os.chmod(tmp, 0o644)  # mkstemp makes it private
     os.replace(tmp, path)
     print(
         f"{path}: fit at zenith {fit['zenith_deg']:g} deg from {fit['n_spines']} spines in "

@@ -154,7 +154,7 @@ def test_position_command_writes_trajectories_and_report(aesop_allocation, tmp_p
     )
     t = np.load(out / "trajectories.npz")
     T = len(t["t"])
-    assert t["tip_xyz_mm"].shape == (T, n, 3) and np.all(np.diff(t["t"]) >= 0)
+    assert t["tip_xyz_mm"].shape == (T, n, 3) and np.all(np.diff(t["t"]) > 0)
     assert t["pivot_xyz_mm"].shape == (n, 3) and t["spine"].shape == (n,)
     assert t["target_xy_mm"].shape == (n, 2)
     iters = t["requested_xy_mm"].shape[0]
@@ -170,9 +170,15 @@ def test_position_command_writes_trajectories_and_report(aesop_allocation, tmp_p
         assert np.ptp(t["tip_xyz_mm"][:, i, :2], axis=0).max() < 1e-3
     moved = [i for i, s in enumerate(report["spines"]) if s["role"] == "allocated"]
     assert moved
+    pivot = t["pivot_xyz_mm"][:, :2]
     for i in moved:
         s = report["spines"][i]
         assert s["iterations"] == len(s["move_error_fraction"]) >= 1
+        assert s["overshoot_um"] >= 0.0
+        # the first request is the golf point: on the line home -> target, D / (1 + e) out
+        offset = t["target_xy_mm"][i] - pivot[i]
+        want = pivot[i] + offset / 1.25
+        assert np.hypot(*(t["requested_xy_mm"][0, i] - want)) < 0.02
 
 
 def test_position_region_and_naive(aesop_allocation, tmp_path):
@@ -206,6 +212,26 @@ def test_position_bad_input_exit_2_and_no_output(aesop_allocation, tmp_path, cap
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and match in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "name, text, match",
+    [
+        ("summary.json", "[1, 2]", "no 'positioner'"),
+        ("summary.json", "{not json", "unreadable"),
+        ("allocation.fits", "not a FITS file", "unreadable FITS"),
+    ],
+)
+def test_position_corrupt_allocation_files(aesop_allocation, tmp_path, capsys, name, text, match):
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    for f in ("summary.json", "homes.fits", "allocation.fits"):
+        (broken / f).write_bytes((aesop_allocation / f).read_bytes())
+    (broken / name).write_text(text)
+    args = ["position", "--allocation", str(broken), "--pass", "1", "--out", str(tmp_path / "o")]
+    assert main([*args, "--backend", "fast", "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and match in err
 
 
 def test_position_allocation_folder_with_missing_file(aesop_allocation, tmp_path, capsys):

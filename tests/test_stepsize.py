@@ -190,6 +190,17 @@ def test_rigid_coulomb_reference_includes_gravity_at_zenith_distance(aesop):
     assert abs(measure_step(tilted, cycles=8).step_um - level.step_um) > 0.05 * level.step_um
 
 
+def test_y_axis_reference_at_zenith_distance(aesop):
+    tilted = aesop.replace("nonideal", zenith_deg=60.0)
+    r = measure_step(tilted, axis="y", cycles=6)
+    assert r.step_um == pytest.approx(r.reference_step_um, rel=0.02)
+
+
+def test_a_time_step_that_cannot_resolve_the_return_is_refused(capsys):
+    assert main(["stepsize", "--spine", "aesop", "--timestep-s", "8e-5", "--cycles", "2"]) == 2
+    assert "cannot resolve return_ms" in capsys.readouterr().err
+
+
 def test_three_axis_drive_steps_along_its_first_axis(aesop):
     three = aesop.replace("drive", axes=3)
     r = measure_step(three, cycles=6)

@@ -46,11 +46,11 @@
         <!-- carbon-fibre tube tapering in four sections (preset: tube radii, length) -->
         <geom name="tube_1" type="cylinder" fromto="0 0 0.003 0 0 0.0625" size="0.0015"
               mass="0.00025"/>
-        <geom name="tube_2" type="cylinder" fromto="0 0 0.0625 0 0 0.122" size="0.00125"
+        <geom name="tube_2" type="cylinder" fromto="0 0 0.0625 0 0 0.122" size="0.00115"
               mass="0.0002"/>
-        <geom name="tube_3" type="cylinder" fromto="0 0 0.122 0 0 0.181" size="0.001"
+        <geom name="tube_3" type="cylinder" fromto="0 0 0.122 0 0 0.181" size="0.0008"
               mass="0.00016"/>
-        <geom name="tube_4" type="cylinder" fromto="0 0 0.181 0 0 0.240" size="0.00075"
+        <geom name="tube_4" type="cylinder" fromto="0 0 0.181 0 0 0.240" size="0.00045"
               mass="0.00012"/>
         <!-- tip ferrule carrying the fibre (preset: ferrule radius, length, mass) -->
         <geom name="ferrule" type="cylinder" fromto="0 0 0.240 0 0 0.250" size="0.00045"
