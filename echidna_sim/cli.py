@@ -13,8 +13,10 @@ from pathlib import Path
 from allocator import InputError
 
 from .cli_physics import (
+    add_check_parser,
     add_position_parser,
     add_stepsize_parser,
+    run_check_command,
     run_position_command,
     run_stepsize,
 )
@@ -100,6 +102,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("presets", help="list the positioner presets with their parameters")
     add_stepsize_parser(sub)
     add_position_parser(sub)
+    add_check_parser(sub)
     return parser
 
 
@@ -248,6 +251,8 @@ def main(argv: list[str] | None = None) -> int:
             return run_stepsize(args)
         if args.command == "position":
             return run_position_command(args)
+        if args.command == "check":
+            return run_check_command(args)
         return _presets(args)
     except InputError as exc:
         print(f"echidna-sim: error: {exc}", file=sys.stderr)

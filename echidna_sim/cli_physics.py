@@ -258,3 +258,58 @@ def format_position(run) -> str:
         lines.append(f"  ... and {len(faulty) - 20} more spines with faults")
     lines += [f"warning: {w}" for w in d["warnings"]]
     return "\n".join(lines)
+
+
+def add_check_parser(sub) -> None:
+    c = sub.add_parser("check", help="check a positioning run for collisions (FCL) vs envelopes")
+    c.add_argument("--positioning", required=True, help="folder written by 'echidna-sim position'")
+    c.add_argument("--allocation", required=True, help="the allocation folder it positioned")
+    c.add_argument(
+        "--error-fraction", type=float, help="judge envelopes of this e (default: the allocation's)"
+    )
+    c.add_argument(
+        "--path-slack-um",
+        type=float,
+        help="extra motion allowed between samples, um (default: two design steps)",
+    )
+    c.add_argument("--resolution-um", type=float, default=1.0, help="bisection limit, um")
+    c.add_argument("--out", required=True, help="output folder")
+
+
+def run_check_command(args) -> int:
+    from .check import CheckConfig, check_dict, run_check, write_check
+    from .cli import check_out_dir
+
+    if args.path_slack_um is not None:
+        _number("path-slack-um", args.path_slack_um, allow_zero=True)
+    _number("resolution-um", args.resolution_um)
+    out = check_out_dir(args.out, marker="check.json")
+    cfg = CheckConfig(
+        positioning=args.positioning,
+        allocation=args.allocation,
+        error_fraction=args.error_fraction,
+        path_slack_um=args.path_slack_um,
+        resolution_um=args.resolution_um,
+    )
+    run = run_check(cfg)
+    write_check(run, out)
+    d = check_dict(run)
+    c, n, m = d["confusion"], d["counts"], d["min_clearance_mm"]["all_pairs"]
+    print(
+        f"pass {d['parameters']['pass']}: {n['spines']} spines, {n['neighbour_pairs']} neighbour "
+        f"pairs x {n['samples']} samples ({n['pair_moves']} pair-moves); {n['collisions']} "
+        f"collisions"
+    )
+    print(
+        f"physics vs envelopes (e = {run.error_fraction:g}): collided though allowed (missed) "
+        f"{c['collided_allowed_missed']}, collided and forbidden {c['collided_forbidden']}, "
+        f"safe but forbidden {c['safe_forbidden_conservative']}, safe and allowed "
+        f"{c['safe_allowed']}"
+    )
+    if m.get("n"):
+        print(
+            f"minimum clearance: {m['min']:.3f} mm (1st percentile {m['p1']:.3f}, median "
+            f"{m['median']:.3f}); {n['undecided_intervals']} intervals went to FCL "
+            f"({n['fcl_distance_calls']} distance calls), {run.seconds['collision_check']:.2f} s"
+        )
+    return 1 if n["collisions"] else 0

@@ -144,11 +144,19 @@ def load_pass(cfg: PositionConfig) -> PassSelection:
 def _spine_preset(cfg: PositionConfig, positioner: dict) -> SpinePreset:
     if cfg.spine_preset is not None:
         return load_spine_preset(cfg.spine_preset)
+    from .spine_model import spine_preset_names
+
     length = float(positioner.get("spine_length_mm", 0.0))
-    for name in ("aesop", "fmos"):
+    pitch = float(positioner.get("pitch_mm", 0.0))
+    same_length = []
+    for name in spine_preset_names():
         p = load_spine_preset(name)
         if abs(p.geometry.spine_length_mm - length) < 1e-6:
-            return p
+            if abs(p.geometry.pitch_mm - pitch) < 1e-6:
+                return p  # same spine length and lattice: the design's own spine
+            same_length.append(p)
+    if same_length:
+        return same_length[0]
     raise InputError(
         f"no spine preset has the allocation's spine length ({length:g} mm); give --spine"
     )

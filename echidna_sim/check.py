@@ -1,0 +1,286 @@
+"""``echidna-sim check``: the collision check of one positioning run against the allocator's
+envelopes.
+
+Every neighbour pair of the positioned spines is checked at every sample (``collisions.py``),
+and for every pair the allocator's envelope test is evaluated for the two spines' choices in that
+pass (a target, or parked): ``allocator.envelopes.envelopes_conflict`` with the allocation's error
+fraction and clearance (or ``--error-fraction`` to judge other envelopes).  The confusion matrix
+of physics against envelopes is the verdict: a collision the envelopes allowed is *missed*
+(must be zero); a safe pair they forbade is *conservatism* (yield given away).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from allocator import InputError
+from allocator.outputs import atomic_dir, package_versions
+
+from .collisions import CheckResult, check_trajectories
+from .shapes import SpineParts
+
+__all__ = ["CheckConfig", "load_positioning", "run_check", "write_check"]
+
+TRAJECTORY_KEYS = ("t", "tip_xyz_mm", "pivot_xyz_mm", "spine", "target_xy_mm", "iteration_end_s")
+
+
+@dataclass(frozen=True)
+class CheckConfig:
+    positioning: str
+    allocation: str
+    error_fraction: float | None = None  # None: the allocation's
+    path_slack_um: float | None = None  # None: one design step of the spine
+    resolution_um: float = 1.0
+
+
+@dataclass
+class Positioning:
+    t: np.ndarray
+    tip: np.ndarray
+    pivot: np.ndarray
+    spine: np.ndarray
+    target: np.ndarray
+    iteration_end_s: np.ndarray
+    report: dict
+
+
+def load_positioning(folder: str | Path) -> Positioning:
+    folder = Path(folder)
+    for name in ("trajectories.npz", "positioning.json"):
+        if not (folder / name).is_file():
+            raise InputError(f"--positioning {folder}: missing {name}")
+    try:
+        report = json.loads((folder / "positioning.json").read_text())
+    except ValueError as exc:
+        raise InputError(f"{folder / 'positioning.json'}: unreadable ({exc})") from None
+    if not isinstance(report, dict) or "spine_geometry" not in report:
+        raise InputError(f"{folder / 'positioning.json'}: no spine_geometry (not a positioning?)")
+    try:
+        with np.load(folder / "trajectories.npz", allow_pickle=False) as z:
+            missing = [k for k in TRAJECTORY_KEYS if k not in z.files]
+            if missing:
+                raise InputError(f"{folder / 'trajectories.npz'}: missing {', '.join(missing)}")
+            arrays = {k: np.asarray(z[k]) for k in TRAJECTORY_KEYS}
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{folder / 'trajectories.npz'}: unreadable ({exc})") from None
+    where = folder / "trajectories.npz"
+    t, tip, pivot = arrays["t"], arrays["tip_xyz_mm"], arrays["pivot_xyz_mm"]
+    n = len(pivot)
+    shapes = {
+        "t": (len(t),),
+        "tip_xyz_mm": (len(t), n, 3),
+        "pivot_xyz_mm": (n, 3),
+        "spine": (n,),
+        "target_xy_mm": (n, 2),
+    }
+    for key, shape in shapes.items():
+        if arrays[key].shape != shape:
+            raise InputError(f"{where}: {key} has shape {arrays[key].shape}, expected {shape}")
+    for key in ("t", "tip_xyz_mm", "pivot_xyz_mm"):
+        if not np.isfinite(arrays[key]).all():
+            raise InputError(f"{where}: {key} holds NaN or infinite values")
+    if len(t) > 1 and np.any(np.diff(t) < 0):
+        raise InputError(f"{where}: t is not non-decreasing")
+    return Positioning(
+        t, tip, pivot, arrays["spine"].astype(int), arrays["target_xy_mm"],
+        arrays["iteration_end_s"], report,
+    )  # fmt: skip
+
+
+def _allocation_envelopes(folder: Path, pos: Positioning) -> tuple[dict, int]:
+    """The allocation's envelope parameters and the pass, after checking it matches."""
+    from astropy.table import Table
+
+    for name in ("summary.json", "homes.fits", "allocation.fits"):
+        if not (folder / name).is_file():
+            raise InputError(f"--allocation {folder}: missing {name}")
+    try:
+        summary = json.loads((folder / "summary.json").read_text())
+        env = summary["constraints"]["envelopes"]
+        homes = Table.read(folder / "homes.fits", format="fits")
+        alloc = Table.read(folder / "allocation.fits", format="fits")
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is one bad input
+        msg = f"--allocation {folder}: unreadable ({exc})".splitlines()[0]
+        raise InputError(msg) from None
+    p = pos.report.get("parameters", {}).get("pass")
+    if not isinstance(p, int):
+        raise InputError("positioning.json: no pass number")
+    h = homes[homes["PASS"] == p]
+    by_spine = {int(s): k for k, s in enumerate(h["SPINE"])}
+    missing = [int(s) for s in pos.spine if int(s) not in by_spine]
+    if missing:
+        raise InputError(
+            f"the positioning does not match allocation {folder}: spines {missing[:5]} are not "
+            f"in its pass {p}"
+        )
+    rows = [by_spine[int(s)] for s in pos.spine]
+    home = np.stack([np.asarray(h["HOME_X_MM"])[rows], np.asarray(h["HOME_Y_MM"])[rows]], 1)
+    if np.abs(home - pos.pivot[:, :2]).max() > 1e-6:
+        raise InputError(
+            f"the positioning does not match allocation {folder}: its pivots are not the homes "
+            f"of pass {p}"
+        )
+    a = alloc[alloc["PASS"] == p]
+    cols = zip(a["SPINE"], a["X_MM"], a["Y_MM"], strict=True)
+    target = {int(s): (float(x), float(y)) for s, x, y in cols}
+    for k, s in enumerate(pos.spine):
+        want = target.get(int(s))
+        got = pos.target[k]
+        if (want is None) != bool(np.isnan(got).all()) or (
+            want is not None and np.hypot(want[0] - got[0], want[1] - got[1]) > 1e-6
+        ):
+            raise InputError(
+                f"the positioning does not match allocation {folder}: spine {int(s)}'s target "
+                "differs"
+            )
+    return env, p
+
+
+def envelope_conflicts(pos: Positioning, pairs: np.ndarray, e: float, clearance: float):
+    from allocator.envelopes import envelopes_conflict
+
+    out = np.zeros(len(pairs), bool)
+    for k, (i, j) in enumerate(pairs):
+        ti = None if np.isnan(pos.target[i]).any() else pos.target[i]
+        tj = None if np.isnan(pos.target[j]).any() else pos.target[j]
+        out[k] = envelopes_conflict(pos.pivot[i, :2], ti, pos.pivot[j, :2], tj, e, clearance)
+    return out
+
+
+@dataclass
+class CheckRun:
+    config: CheckConfig
+    positioning: Positioning
+    result: CheckResult
+    envelope_conflict: np.ndarray
+    iteration: np.ndarray
+    error_fraction: float
+    clearance_mm: float
+    pass_number: int
+    seconds: dict
+
+
+def run_check(cfg: CheckConfig) -> CheckRun:
+    if cfg.error_fraction is not None and not (0 < cfg.error_fraction < 1):
+        raise InputError(f"--error-fraction must lie in (0, 1), got {cfg.error_fraction}")
+    if not (math.isfinite(cfg.resolution_um) and cfg.resolution_um > 0):
+        raise InputError(f"--resolution-um must be positive, got {cfg.resolution_um}")
+    pos = load_positioning(cfg.positioning)
+    env, p = _allocation_envelopes(Path(cfg.allocation), pos)
+    e = float(env["error_fraction"]) if cfg.error_fraction is None else cfg.error_fraction
+    clearance = float(env["clearance_at_equal_height_mm"])
+    parts = SpineParts.from_shape(pos.report["spine_geometry"])
+    if cfg.path_slack_um is None:
+        drive = pos.report.get("spine_preset", {}).get("drive", {})
+        geometry = pos.report.get("spine_preset", {}).get("geometry", {})
+        lever = geometry.get("spine_length_mm", 250.0) / geometry.get("ball_radius_mm", 4.0)
+        slack_mm = 2 * drive.get("amplitude_um", 0.1) * lever * 1e-3  # two steps: a staircase
+    else:
+        slack_mm = cfg.path_slack_um * 1e-3
+    t0 = time.perf_counter()
+    result = check_trajectories(
+        pos.t, pos.tip, pos.pivot, parts, path_slack_mm=slack_mm,
+        resolution_mm=cfg.resolution_um * 1e-3,
+    )  # fmt: skip
+    t1 = time.perf_counter()
+    conflict = envelope_conflicts(pos, result.pairs, e, clearance)
+    t2 = time.perf_counter()
+    ends = np.asarray(pos.iteration_end_s, float)
+    iteration = np.where(
+        result.collided, np.searchsorted(ends, np.nan_to_num(result.t_first_s), side="left") + 1, 0
+    )
+    seconds = {"collision_check": t1 - t0, "envelopes": t2 - t1}
+    return CheckRun(cfg, pos, result, conflict, iteration, e, clearance, p, seconds)
+
+
+def confusion(run: CheckRun) -> dict:
+    c, f = run.result.collided, run.envelope_conflict
+    return {
+        "collided_allowed_missed": int(np.sum(c & ~f)),
+        "collided_forbidden": int(np.sum(c & f)),
+        "safe_forbidden_conservative": int(np.sum(~c & f)),
+        "safe_allowed": int(np.sum(~c & ~f)),
+    }
+
+
+def check_dict(run: CheckRun) -> dict:
+    r = run.result
+    d = r.min_distance_mm
+    n_iter = len(run.positioning.iteration_end_s)
+
+    def dist(values):
+        if values.size == 0:
+            return {"n": 0}
+        q = np.percentile(values, [0, 1, 5, 50])
+        return {"n": int(values.size), "min": float(q[0]), "p1": float(q[1]),
+                "p5": float(q[2]), "median": float(q[3])}  # fmt: skip
+
+    secs = run.seconds["collision_check"]
+    return {
+        "command": "check",
+        "parameters": {
+            "positioning": str(Path(run.config.positioning).resolve()),
+            "allocation": str(Path(run.config.allocation).resolve()),
+            "pass": run.pass_number,
+            "error_fraction": run.error_fraction,
+            "clearance_at_equal_height_mm": run.clearance_mm,
+            "path_slack_um": run.config.path_slack_um,
+            "resolution_um": run.config.resolution_um,
+        },
+        "counts": {
+            "spines": int(len(run.positioning.spine)),
+            "neighbour_pairs": int(len(r.pairs)),
+            "samples": int(len(run.positioning.t)),
+            "iterations": n_iter,
+            "pair_moves": int(len(r.pairs) * max(n_iter, 1)),
+            "collisions": int(r.collided.sum()),
+            "undecided_intervals": r.undecided_intervals,
+            "fcl_distance_calls": r.fcl_calls,
+            "prefilter_evaluations": r.prefilter_evaluations,
+        },
+        "confusion": confusion(run),
+        "min_clearance_mm": {
+            "all_pairs": dist(d),
+            "envelopes_allowed": dist(d[~run.envelope_conflict]),
+            "envelopes_forbidden": dist(d[run.envelope_conflict]),
+        },
+        "seconds": run.seconds,
+        "rates": {
+            "pair_samples_per_second": float(r.pairs.shape[0] * len(run.positioning.t) / secs)
+            if secs > 0
+            else None,
+        },
+        "versions": package_versions(),
+    }
+
+
+def write_check(run: CheckRun, out: str | Path) -> None:
+    from astropy.table import Table
+
+    r, pos = run.result, run.positioning
+    spine = pos.spine
+    a, b = (spine[r.pairs[:, 0]], spine[r.pairs[:, 1]]) if len(r.pairs) else ([], [])
+    pairs = Table(
+        {
+            "SPINE_A": np.asarray(a, np.int64),
+            "SPINE_B": np.asarray(b, np.int64),
+            "COLLIDED": r.collided,
+            "ITERATION": run.iteration.astype(np.int64),
+            "T_FIRST": r.t_first_s,
+            "MIN_DISTANCE_MM": r.min_distance_mm,
+            "ENVELOPE_CONFLICT": run.envelope_conflict,
+        }
+    )
+    with atomic_dir(out) as tmp:
+        hits = pairs[pairs["COLLIDED"]]
+        hits.remove_column("COLLIDED")
+        hits.write(tmp / "collisions.fits", format="fits")
+        pairs.write(tmp / "pairs.fits", format="fits")
+        text = json.dumps(check_dict(run), indent=2, allow_nan=False)
+        (tmp / "check.json").write_text(text + "\n")

@@ -1,0 +1,205 @@
+"""Collision check of positioning trajectories: the numba capsule prefilter, then FCL on the real
+shapes wherever the prefilter cannot decide.
+
+Pairs.  Fixed neighbour lists from the pivots: two spines can touch only if their pivots are
+closer than the sum of their largest tip offsets plus twice the largest part radius (every part
+lies within the tip's lateral offset of its pivot's vertical line, scaled by its height).
+
+Sampling.  Between two trajectory samples a spine's points move by at most the chord of its tip
+times ``reach / length`` plus ``path_slack_mm`` (a MuJoCo move is a staircase of steps, not the
+chord).  An interval is safe when the prefilter's capsule distance at its start, less both
+spines' motion bounds, stays positive; otherwise FCL measures the real shapes there, bisecting
+the interval (poses interpolated along the chord) until it is safe, a contact is found, or the
+motion bound falls under ``resolution_mm``.  So discrete sampling stays conservative.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from allocator._jit import njit
+
+from ._segment_kernel import segment_distance
+from .shapes import FclSpine, SpineParts, part_segments, spine_axes
+
+__all__ = ["neighbour_pairs", "CheckResult", "check_trajectories", "capsule_clearance"]
+
+
+def neighbour_pairs(pivot_xy_mm: np.ndarray, reach_mm: np.ndarray, radius_mm: float) -> np.ndarray:
+    """Pairs (i < j) whose spines can meet: pivot distance < reach_i + reach_j + 2 radius."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(pivot_xy_mm)
+    limit = 2 * float(np.max(reach_mm)) + 2 * radius_mm
+    cand = tree.query_pairs(limit, output_type="ndarray")
+    if len(cand) == 0:
+        return np.zeros((0, 2), int)
+    d = np.hypot(*(pivot_xy_mm[cand[:, 0]] - pivot_xy_mm[cand[:, 1]]).T)
+    keep = d < reach_mm[cand[:, 0]] + reach_mm[cand[:, 1]] + 2 * radius_mm
+    out = np.sort(cand[keep], axis=1)
+    return out[np.lexsort((out[:, 1], out[:, 0]))]
+
+
+@njit
+def _capsule_clearance(a0, a1, b0, b1, radius, pairs, part_pairs, out):
+    """out[k, s] = min over part pairs of capsule distance for pair k at sample s.
+
+    a0, a1: [S, N, P, 3] segment ends per sample, spine and part.
+    """
+    n_s = a0.shape[0]
+    for k in range(pairs.shape[0]):
+        i, j = pairs[k, 0], pairs[k, 1]
+        for s in range(n_s):
+            best = np.inf
+            for m in range(part_pairs.shape[0]):
+                p, q = part_pairs[m, 0], part_pairs[m, 1]
+                d = segment_distance(a0[s, i, p], a1[s, i, p], b0[s, j, q], b1[s, j, q])
+                d -= radius[p] + radius[q]
+                if d < best:
+                    best = d
+            out[k, s] = best
+
+
+def capsule_clearance(parts, pivots, axes, pairs, part_pairs) -> np.ndarray:
+    """Capsule clearance [K, S] (mm, negative: capsules overlap) of ``pairs`` at every sample.
+
+    ``axes`` [S, N, 3] unit spine axes, ``pivots`` [N, 3].
+    """
+    a0, a1 = part_segments(parts, pivots[None], axes)
+    out = np.empty((len(pairs), axes.shape[0]))
+    _capsule_clearance(
+        np.ascontiguousarray(a0), np.ascontiguousarray(a1), np.ascontiguousarray(a0),
+        np.ascontiguousarray(a1), parts.radius_mm, np.ascontiguousarray(pairs, np.int64),
+        np.ascontiguousarray(part_pairs, np.int64), out,
+    )  # fmt: skip
+    return out
+
+
+@dataclass
+class CheckResult:
+    pairs: np.ndarray  # [K, 2] spine positions (indices into the trajectories' spines)
+    min_distance_mm: np.ndarray  # [K] smallest real-shape distance seen (capsule bound if safe)
+    collided: np.ndarray  # [K] bool
+    t_first_s: np.ndarray  # [K] time of the first contact (NaN: none)
+    sample_first: np.ndarray  # [K] interval index of the first contact (-1: none)
+    fcl_calls: int
+    prefilter_evaluations: int
+    undecided_intervals: int
+
+
+def check_trajectories(
+    t_s: np.ndarray,
+    tip_xyz_mm: np.ndarray,
+    pivot_xyz_mm: np.ndarray,
+    parts: SpineParts,
+    path_slack_mm: float = 0.0,
+    resolution_mm: float = 1e-3,
+    pairs: np.ndarray | None = None,
+) -> CheckResult:
+    """Check every neighbour pair over every sample interval of the trajectories."""
+    n_s, n = tip_xyz_mm.shape[:2]
+    axes = spine_axes(pivot_xyz_mm[None], tip_xyz_mm)  # [S, N, 3]
+    offsets = np.hypot(*(tip_xyz_mm[..., :2] - pivot_xyz_mm[None, :, :2]).transpose(2, 0, 1))
+    reach = offsets.max(axis=0) * parts.reach_mm / parts.length_mm
+    if pairs is None:
+        pairs = neighbour_pairs(pivot_xyz_mm[:, :2], reach, float(parts.radius_mm.max()))
+    max_tilt = float(np.arctan2(offsets.max(), parts.length_mm)) if n else 0.0
+    part_pairs = parts.close_pairs(max_tilt)
+    clear = capsule_clearance(parts, pivot_xyz_mm, axes, pairs, part_pairs)  # [K, S]
+    # motion bound of each spine over each interval: chord of the tip, scaled to the reach
+    chord = np.linalg.norm(np.diff(tip_xyz_mm, axis=0), axis=2) if n_s > 1 else np.zeros((0, n))
+    bound = chord * parts.reach_mm / parts.length_mm + path_slack_mm * (chord > 0)  # [S-1, N]
+    k_n = len(pairs)
+    min_d = clear.min(axis=1) if n_s else np.full(k_n, np.inf)
+    collided = np.zeros(k_n, bool)
+    t_first = np.full(k_n, np.nan)
+    s_first = np.full(k_n, -1)
+    fcl_calls = 0
+    undecided = 0
+    if n_s > 1 and k_n:
+        pad = bound[:, pairs[:, 0]].T + bound[:, pairs[:, 1]].T  # [K, S-1]
+        unsafe = clear[:, :-1] - pad <= 0  # interval s -> s+1 not proven safe by its start
+        unsafe &= clear[:, 1:] - pad <= 0  # ... nor by its end
+        still = clear[:, [-1]] <= 0  # a last sample in contact
+        todo = np.nonzero(unsafe.any(axis=1) | still[:, 0])[0]
+        spines: dict[int, FclSpine] = {}
+        for k in todo:
+            i, j = pairs[k]
+            for spine in (i, j):
+                if spine not in spines:
+                    spines[spine] = FclSpine(parts)
+            fa, fb = spines[i], spines[j]
+            intervals = np.nonzero(unsafe[k])[0]
+            undecided += len(intervals)
+            seen = []
+            for s in intervals:
+                hit, dmin, t_hit, calls = _resolve(
+                    fa, fb, part_pairs, pivot_xyz_mm[i], pivot_xyz_mm[j],
+                    tip_xyz_mm[s, i], tip_xyz_mm[s + 1, i], tip_xyz_mm[s, j], tip_xyz_mm[s + 1, j],
+                    t_s[s], t_s[s + 1], bound[s, i] + bound[s, j], resolution_mm,
+                )  # fmt: skip
+                fcl_calls += calls
+                seen.append(dmin)
+                if hit:
+                    collided[k] = True
+                    t_first[k], s_first[k] = t_hit, s
+                    break
+            if seen:
+                min_d[k] = min(min_d[k], *seen) if not collided[k] else min(seen)
+    return CheckResult(
+        pairs=np.asarray(pairs),
+        min_distance_mm=min_d,
+        collided=collided,
+        t_first_s=t_first,
+        sample_first=s_first,
+        fcl_calls=fcl_calls,
+        prefilter_evaluations=int(clear.size * len(part_pairs)),
+        undecided_intervals=undecided,
+    )
+
+
+def _pose_at(fa, pivot, tip0, tip1, f):
+    tip = tip0 + f * (tip1 - tip0)
+    axis = spine_axes(pivot, tip)
+    fa.pose(pivot, axis)
+
+
+def _resolve(fa, fb, part_pairs, pa, pb, a0, a1, b0, b1, t0, t1, pad, resolution):
+    """FCL over one interval: bisect until safe, in contact, or finer than ``resolution``.
+
+    Returns (hit, smallest distance seen, time of first contact, FCL calls).
+    """
+    calls = 0
+    best = np.inf
+    stack = [(0.0, 1.0)]
+    cache: dict[float, float] = {}
+
+    def dist(f):
+        nonlocal calls
+        if f not in cache:
+            _pose_at(fa, pa, a0, a1, f)
+            _pose_at(fb, pb, b0, b1, f)
+            d, hit = fa.distance(fb, part_pairs)
+            calls += len(part_pairs)
+            cache[f] = -1.0 if hit else d
+        return cache[f]
+
+    while stack:
+        lo, hi = stack.pop()  # depth-first from the interval's start: the first contact first
+        width_pad = pad * (hi - lo)
+        d_lo, d_hi = dist(lo), dist(hi)
+        best = min(best, d_lo, d_hi)
+        if d_lo < 0:
+            return True, min(best, 0.0), t0 + lo * (t1 - t0), calls
+        if d_lo - width_pad > 0 or d_hi - width_pad > 0:
+            continue
+        if width_pad <= resolution:
+            if d_hi < 0:
+                return True, 0.0, t0 + hi * (t1 - t0), calls
+            continue
+        mid = 0.5 * (lo + hi)
+        stack.append((mid, hi))
+        stack.append((lo, mid))
+    return False, float(best), np.nan, calls
