@@ -13,9 +13,11 @@ from pathlib import Path
 from allocator import InputError
 
 from .cli_physics import (
+    add_calibrate_parser,
     add_check_parser,
     add_position_parser,
     add_stepsize_parser,
+    run_calibrate_command,
     run_check_command,
     run_position_command,
     run_stepsize,
@@ -103,6 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_stepsize_parser(sub)
     add_position_parser(sub)
     add_check_parser(sub)
+    add_calibrate_parser(sub)
     return parser
 
 
@@ -253,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
             return run_position_command(args)
         if args.command == "check":
             return run_check_command(args)
+        if args.command == "calibrate":
+            return run_calibrate_command(args)
         return _presets(args)
     except InputError as exc:
         print(f"echidna-sim: error: {exc}", file=sys.stderr)

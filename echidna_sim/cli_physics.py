@@ -313,3 +313,81 @@ def run_check_command(args) -> int:
             f"({n['fcl_distance_calls']} distance calls), {run.seconds['collision_check']:.2f} s"
         )
     return 1 if n["collisions"] else 0
+
+
+def _floats(name: str, text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise InputError(f"--{name} must be a comma-separated list of numbers") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise InputError(f"--{name} must be a comma-separated list of finite numbers")
+    return values
+
+
+def add_calibrate_parser(sub) -> None:
+    c = sub.add_parser("calibrate", help="calibrate the envelopes' error fraction against physics")
+    c.add_argument("--geometry", required=True, help="positioner preset or TOML")
+    c.add_argument("--catalog", required=True, help="'poisson' or a catalogue file")
+    c.add_argument("--field-deg", type=float, required=True)
+    c.add_argument("--passes", type=int, required=True)
+    c.add_argument("--seed", type=int, required=True)
+    c.add_argument("--error-fractions", default="0.05,0.11,0.18,0.25,0.34,0.43")
+    c.add_argument("--schemes", default="golf,naive")
+    c.add_argument("--spread-scales", default="1")
+    c.add_argument("--axes", default="2", help="drive axes to compare, e.g. 2,3")
+    c.add_argument("--permissive-e", type=float, default=0.05)
+    c.add_argument("--trials-per-sp", type=float, default=1e4)
+    c.add_argument("--no-progress", action="store_true")
+    c.add_argument("--out", required=True)
+
+
+def run_calibrate_command(args) -> int:
+    from .calibrate import CalibrationConfig, run_calibration, write_calibration
+    from .cli import check_out_dir
+
+    _number("field-deg", args.field_deg)
+    if args.passes < 1:
+        raise InputError(f"--passes must be a positive integer, got {args.passes}")
+    out = check_out_dir(args.out, marker="calibration.json")
+    axes = _floats("axes", args.axes)
+    if any(a not in (2, 3) for a in axes):
+        raise InputError("--axes must list 2 and/or 3")
+    cfg = CalibrationConfig(
+        geometry=args.geometry,
+        catalog=args.catalog,
+        field_deg=args.field_deg,
+        passes=args.passes,
+        seed=args.seed,
+        error_fractions=_floats("error-fractions", args.error_fractions),
+        schemes=tuple(s.strip() for s in args.schemes.split(",") if s.strip()),
+        spread_scales=_floats("spread-scales", args.spread_scales),
+        axes=tuple(int(a) for a in axes),
+        permissive_e=args.permissive_e,
+        trials_per_sp=args.trials_per_sp,
+    )
+    result = run_calibration(cfg, progress=not args.no_progress)
+    write_calibration(result, out)
+    head = f"{'scheme':<7}{'spread':>7}{'axes':>5}{'e':>6}{'yield %':>9}{'pair-moves':>12}"
+    head += f"{'missed':>8}{'hit+forbid':>11}{'conservative':>13}{'safe+allowed':>13}"
+    print(head)
+    for r in result["rows"]:
+        print(
+            f"{r['scheme']:<7}{r['spread_scale']:>7g}{r['axes']:>5}{r['error_fraction']:>6g}"
+            f"{r['yield_pct']:>9.2f}{r['pair_moves']:>12}{r.get('collided_allowed_missed', 0):>8}"
+            f"{r.get('collided_forbidden', 0):>11}{r.get('safe_forbidden_conservative', 0):>13}"
+            f"{r.get('safe_allowed', 0):>13}"
+        )
+    for b in result["smallest_safe"]:
+        e = b["smallest_safe_error_fraction"]
+        rate = b["miss_rate_upper_95pct"]
+        print(
+            f"{b['scheme']}, spread x{b['spread_scale']:g}, {b['axes']} axes: smallest safe e = "
+            + (
+                f"{e:g} (yield {b['yield_pct_at_smallest']:.2f}%; miss rate < {rate:.1e} per "
+                "allowed pair-move at 95%)"
+                if e is not None
+                else "none in the grid"
+            )
+        )
+    return 0

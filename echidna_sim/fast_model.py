@@ -70,14 +70,15 @@ def load_fast_model(preset: SpinePreset, zenith_deg: float) -> dict:
     fits = data.get("fits")
     if not isinstance(fits, list) or not all(_is_fit(f) for f in fits):
         raise InputError(f"{path}: malformed fits; run: {refit}")
-    for fit in fits:
-        if abs(fit["zenith_deg"] - zenith_deg) < 1e-9:
-            if _without_zenith(fit["preset"]) != _without_zenith(preset.to_dict()):
-                raise InputError(
-                    f"{path}: fitted for different values of spine preset {preset.name!r}; "
-                    f"run: {refit}"
-                )
+    at_zenith = [f for f in fits if abs(f["zenith_deg"] - zenith_deg) < 1e-9]
+    want = _without_zenith(preset.to_dict())
+    for fit in at_zenith:
+        if _without_zenith(fit["preset"]) == want:
             return fit
+    if at_zenith:
+        raise InputError(
+            f"{path}: fitted for different values of spine preset {preset.name!r}; run: {refit}"
+        )
     raise InputError(f"{path}: no fit at zenith {zenith_deg:g} deg; run: {refit}")
 
 
@@ -111,7 +112,10 @@ class FastBackend:
         rng: np.random.Generator,
         faults: dict[str, list[int]] | None = None,
         ideal: bool = False,
+        spread_scale: float = 1.0,
     ):
+        """``spread_scale`` scales every fitted spread (gains, angles, gradients, jitter) about
+        the fitted means: a named simplification for sensitivity studies, not a refit."""
         self.preset = preset
         self.pivots_mm = np.asarray(pivots_mm, float).reshape(-1, 2)
         self.n = n = len(self.pivots_mm)
@@ -128,12 +132,15 @@ class FastBackend:
             self.grad = np.zeros((n, 2))
             self.jitter_um = 0.0
         else:
-            gains = np.exp(rng.multivariate_normal(mean, cov, size=n, method="cholesky"))
-            ang_sigma = np.asarray(fit["angle_sigma_rad"])
+            draw = rng.multivariate_normal(np.zeros(len(mean)), cov, size=n, method="cholesky")
+            gains = np.exp(mean + spread_scale * draw)
+            ang_sigma = spread_scale * np.asarray(fit["angle_sigma_rad"])
             angles = nominal_axis_angles(axes) + ang_sigma * rng.standard_normal((n, axes))
             g = np.asarray(fit["position_gain_per_patrol"])  # [M, 2] fitted spines' gradients
-            self.grad = g[rng.integers(0, len(g), n)] if len(g) else np.zeros((n, 2))
-            self.jitter_um = float(fit["jitter_um"])
+            self.grad = spread_scale * (
+                g[rng.integers(0, len(g), n)] if len(g) else np.zeros((n, 2))
+            )
+            self.jitter_um = spread_scale * float(fit["jitter_um"])
         self.stuck = np.zeros(n, bool)
         for name, idx in (faults or {}).items():
             idx = np.asarray(idx, int)

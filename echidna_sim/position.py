@@ -173,10 +173,16 @@ class PositionRun:
     warnings: list
 
 
-def run_position(cfg: PositionConfig, progress: bool = False) -> PositionRun:
+def run_position(
+    cfg: PositionConfig, progress: bool = False, fast_options: dict | None = None
+) -> PositionRun:
+    """``fast_options`` (studies): ``spread_scale`` for the fast model, ``axes`` for the drive."""
     t0 = time.perf_counter()
     sel = load_pass(cfg)
     preset = _spine_preset(cfg, sel.positioner)
+    fast_options = dict(fast_options or {})
+    if fast_options.get("axes", preset.drive.axes) != preset.drive.axes:
+        preset = preset.replace("drive", axes=fast_options["axes"])
     if cfg.zenith_deg is not None:
         preset = preset.replace("nonideal", zenith_deg=cfg.zenith_deg)
     n = len(sel.spine)
@@ -211,7 +217,10 @@ def run_position(cfg: PositionConfig, progress: bool = False) -> PositionRun:
         from .fast_model import FastBackend, load_fast_model, nominal_from_fit
 
         fit = load_fast_model(preset, preset.nonideal.zenith_deg)
-        backend = FastBackend(preset, sel.pivot_xy_mm, fit, rng_fast, cfg.faults, cfg.ideal)
+        backend = FastBackend(
+            preset, sel.pivot_xy_mm, fit, rng_fast, cfg.faults, cfg.ideal,
+            spread_scale=float(fast_options.get("spread_scale", 1.0)),
+        )  # fmt: skip
         nominal = nominal_from_fit(preset, fit, n)
         injected = [[] for _ in range(n)]
         for name, idx in cfg.faults.items():

@@ -2,7 +2,9 @@
 
     python scripts/fit_fast_model.py --spine aesop [--zenith-deg 0] [--spines 127] [--seed 7]
 
-Writes (or updates the fit at that zenith in) ``models/echidna_spine/fast/<preset>.json``.  The
+Writes (or updates the fit at that zenith and for those preset values in)
+``models/echidna_spine/fast/<preset>.json``; ``--axes 3`` fits the preset with a three-axis drive
+as a variant beside the two-axis one.  The
 fit measures every spine's step vectors at home and at two offsets on a MuJoCo field with the
 preset's non-idealities (``echidna_sim.fast_model.fit_from_mujoco``).  The seed used here must
 differ from the seeds of the held-out MuJoCo runs the tests compare against.
@@ -28,15 +30,23 @@ def main() -> None:
     ap.add_argument("--spines", type=int, default=127, help="spines measured at home")
     ap.add_argument("--gradient-spines", type=int, default=19, help="of which moved off home")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--axes", type=int, choices=(2, 3), help="fit the preset with this drive")
     args = ap.parse_args()
     preset = load_spine_preset(args.spine)
+    if args.axes is not None:
+        preset = preset.replace("drive", axes=args.axes)
     fit = fit_from_mujoco(
         preset, args.spines, args.seed, args.zenith_deg, n_gradient=args.gradient_spines
     )
     path = fast_model_path(preset.name)
     data = json.loads(path.read_text()) if path.is_file() else {"format": FORMAT, "fits": []}
-    data["fits"] = [f for f in data["fits"] if f["zenith_deg"] != fit["zenith_deg"]] + [fit]
-    data["fits"].sort(key=lambda f: f["zenith_deg"])
+    same = (fit["zenith_deg"], json.dumps(fit["preset"], sort_keys=True))
+    data["fits"] = [
+        f
+        for f in data["fits"]
+        if (f["zenith_deg"], json.dumps(f["preset"], sort_keys=True)) != same
+    ] + [fit]
+    data["fits"].sort(key=lambda f: (f["zenith_deg"], f["preset"]["drive"]["axes"]))
     data["refit_command"] = "python scripts/fit_fast_model.py --spine NAME --zenith-deg Z"
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
