@@ -8,7 +8,9 @@ with that e, and checked with FCL; every neighbour pair is then judged by the en
 * missed: collided though the envelopes of e allow the pair (must be zero for a safe e);
 * conservative: safe though the envelopes of e forbid it (yield given away).
 
-The yield an envelope costs comes from rerunning the allocator with that e on the same catalogue.
+The yield an envelope costs comes from rerunning the allocator with that e on the same catalogue
+(with reassignment moves, whose yields lie within ~0.2% of the exact optimum, so that annealing
+noise does not hide the envelope's cost).
 The smallest e with no miss is reported with the rule-of-three bound on its miss rate (with no
 miss in N allowed pair-moves, the rate is below 3 / N at 95% confidence).
 """
@@ -41,7 +43,7 @@ class CalibrationConfig:
     spread_scales: tuple[float, ...] = (1.0,)
     axes: tuple[int, ...] = (2,)
     permissive_e: float = 0.05
-    trials_per_sp: float = 1e4
+    trials_per_sp: float = 3e3  # with reassignment moves: within ~0.2% of the optimum
 
     def __post_init__(self):
         if not self.error_fractions or not all(0 < e < 1 for e in self.error_fractions):
@@ -64,7 +66,7 @@ def _allocate(cfg: CalibrationConfig, e: float, out: Path):
         AllocationConfig(
             geometry=cfg.geometry, catalog=cfg.catalog, field_deg=cfg.field_deg,
             passes=cfg.passes, seed=cfg.seed, error_fraction=e,
-            anneal=AnnealSettings(trials_per_sp=cfg.trials_per_sp),
+            anneal=AnnealSettings(trials_per_sp=cfg.trials_per_sp, reassign=True),
         )
     )  # fmt: skip
     write_allocation(run, out)
@@ -73,7 +75,6 @@ def _allocate(cfg: CalibrationConfig, e: float, out: Path):
 
 def run_calibration(cfg: CalibrationConfig, progress: bool = True) -> dict:
     from .check import CheckConfig, confusion, run_check
-    from .fast_model import FastBackend
     from .golf import GolfSettings
     from .position import PositionConfig, run_position, write_position
 
@@ -127,7 +128,6 @@ def run_calibration(cfg: CalibrationConfig, progress: bool = True) -> dict:
                     )  # fmt: skip
     if bar is not None:
         bar.close()
-    del FastBackend
     best = []
     for scheme in cfg.schemes:
         for scale in cfg.spread_scales:

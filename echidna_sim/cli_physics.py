@@ -337,7 +337,7 @@ def add_calibrate_parser(sub) -> None:
     c.add_argument("--spread-scales", default="1")
     c.add_argument("--axes", default="2", help="drive axes to compare, e.g. 2,3")
     c.add_argument("--permissive-e", type=float, default=0.05)
-    c.add_argument("--trials-per-sp", type=float, default=1e4)
+    c.add_argument("--trials-per-sp", type=float, default=3e3, help="with reassignment moves")
     c.add_argument("--no-progress", action="store_true")
     c.add_argument("--out", required=True)
 

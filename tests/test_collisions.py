@@ -215,3 +215,28 @@ def test_check_bad_input_exit_2(positioned, tmp_path, capsys, problem):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("echidna-sim: error:")
     assert not out.exists()
+
+
+def test_calibrate_command_writes_table_plot_and_verdict(tmp_path, capsys):
+    out = tmp_path / "cal"
+    args = ["calibrate", "--geometry", "desi-echidna", "--catalog", "poisson"]
+    args += ["--field-deg", "0.25", "--passes", "1", "--seed", "2"]
+    args += ["--error-fractions", "0.11,0.25", "--schemes", "golf", "--no-progress"]
+    assert main([*args, "--out", str(out)]) == 0
+    report = json.loads((out / "calibration.json").read_text())
+    assert {r["error_fraction"] for r in report["rows"]} == {0.11, 0.25}
+    for r in report["rows"]:
+        assert r["pairs"] > 0 and r["pair_moves"] >= r["pairs"]
+        counted = r.get("collided_allowed_missed", 0) + r.get("collided_forbidden", 0)
+        counted += r.get("safe_forbidden_conservative", 0) + r.get("safe_allowed", 0)
+        assert counted == r["pairs"]
+    assert (out / "calibration.png").stat().st_size > 1000
+    assert (out / "calibration.ecsv").is_file()
+    assert "smallest safe e" in capsys.readouterr().out
+
+
+def test_calibrate_bad_input_exit_2(tmp_path, capsys):
+    args = ["calibrate", "--geometry", "desi-echidna", "--catalog", "poisson", "--field-deg", "0.2"]
+    args += ["--passes", "1", "--seed", "1", "--error-fractions", "0.2,x"]
+    assert main([*args, "--out", str(tmp_path / "o")]) == 2
+    assert "--error-fractions" in capsys.readouterr().err
