@@ -11,13 +11,17 @@ with that e, and checked with FCL; every neighbour pair is then judged by the en
 The yield an envelope costs comes from rerunning the allocator with that e on the same catalogue
 (with reassignment moves, whose yields lie within ~0.2% of the exact optimum, so that annealing
 noise does not hide the envelope's cost).
-The smallest e with no miss is reported with the rule-of-three bound on its miss rate (with no
-miss in N allowed pair-moves, the rate is below 3 / N at 95% confidence).
+The smallest e of the grid above which no e misses is reported with the rule-of-three bound on
+its miss rate: with no miss among N allowed pairs with a moving spine (counted per pass, since a
+pair's collision is counted once per pass), the rate is below 3 / N at 95% confidence.  The bound
+is per grid point; picking the smallest safe e after the fact is not corrected for the number of
+grid points tried.
 """
 
 from __future__ import annotations
 
 import json
+import shutil
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -110,13 +114,14 @@ def run_calibration(cfg: CalibrationConfig, progress: bool = True) -> dict:
                         )
                         for key, value in confusion(chk).items():
                             tally[key] = tally.get(key, 0) + value
-                        n_it = max(len(run.result.iteration_end_s), 1)
                         allowed = ~chk.envelope_conflict
                         tally["pairs"] += len(chk.result.pairs)
-                        tally["pair_moves"] += len(chk.result.pairs) * n_it
-                        tally["allowed_pair_moves"] = tally.get("allowed_pair_moves", 0) + int(
-                            allowed.sum() * n_it
-                        )
+                        tally["pair_moves"] += chk.pair_moves()
+                        # a pair's collision counts once per pass: the trials of the bound are
+                        # allowed pairs with a moving spine, per pass
+                        tally["allowed_pair_passes"] = tally.get(
+                            "allowed_pair_passes", 0
+                        ) + chk.pairs_driven(allowed)
                         d = chk.result.min_distance_mm[allowed]
                         if d.size:
                             tally["min_clearance_mm"] = min(tally["min_clearance_mm"], d.min())
@@ -155,20 +160,25 @@ def run_calibration(cfg: CalibrationConfig, progress: bool = True) -> dict:
                         "smallest_safe_error_fraction": smallest["error_fraction"]
                         if smallest
                         else None,
-                        "miss_rate_upper_95pct": 3.0 / smallest["allowed_pair_moves"]
-                        if smallest and smallest.get("allowed_pair_moves")
+                        "miss_rate_upper_95pct": 3.0 / smallest["allowed_pair_passes"]
+                        if smallest and smallest.get("allowed_pair_passes")
                         else None,
                         "yield_pct_at_smallest": smallest["yield_pct"] if smallest else None,
                         "safe_error_fractions": [r["error_fraction"] for r in safe],
                     }
                 )
+    shutil.rmtree(work, ignore_errors=True)
+    for r in rows:
+        if not np.isfinite(r["min_clearance_mm"]):
+            r["min_clearance_mm"] = None
+        else:
+            r["min_clearance_mm"] = float(r["min_clearance_mm"])
     return {
         "config": asdict(cfg),
         "permissive_yield_pct": permissive_yield,
         "yields_pct": {f"{e:g}": y for e, y in yields.items()},
         "rows": rows,
         "smallest_safe": best,
-        "work": str(work),
     }
 
 
@@ -199,8 +209,8 @@ def write_calibration(result: dict, out: str | Path) -> None:
             }
         )
         table.write(tmp / "calibration.ecsv", format="ascii.ecsv")
-        clean = json.loads(json.dumps(result, default=float).replace("Infinity", "null"))
-        (tmp / "calibration.json").write_text(json.dumps(clean, indent=2) + "\n")
+        text = json.dumps(result, indent=2, default=float, allow_nan=False)
+        (tmp / "calibration.json").write_text(text + "\n")
         fig, ax = plt.subplots(figsize=(6.4, 4.2))
         es = sorted({r["error_fraction"] for r in rows})
         ax.plot(es, [result["yields_pct"][f"{e:g}"] for e in es], "k-o", label="yield")

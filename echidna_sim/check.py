@@ -28,6 +28,7 @@ from .shapes import SpineParts
 __all__ = ["CheckConfig", "load_positioning", "run_check", "write_check"]
 
 TRAJECTORY_KEYS = ("t", "tip_xyz_mm", "pivot_xyz_mm", "spine", "target_xy_mm", "iteration_end_s")
+LENGTH_TOLERANCE = 1e-3  # relative: every tip must lie at the spine length from its pivot
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,7 @@ class Positioning:
     target: np.ndarray
     iteration_end_s: np.ndarray
     report: dict
+    cycles: np.ndarray | None  # [I, N] cycles each spine drove per iteration, when recorded
 
 
 def load_positioning(folder: str | Path) -> Positioning:
@@ -59,16 +61,26 @@ def load_positioning(folder: str | Path) -> Positioning:
         report = json.loads((folder / "positioning.json").read_text())
     except ValueError as exc:
         raise InputError(f"{folder / 'positioning.json'}: unreadable ({exc})") from None
-    if not isinstance(report, dict) or "spine_geometry" not in report:
+    if not isinstance(report, dict) or not isinstance(report.get("spine_geometry"), dict):
         raise InputError(f"{folder / 'positioning.json'}: no spine_geometry (not a positioning?)")
+    try:
+        SpineParts.from_shape(report["spine_geometry"])
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"{folder / 'positioning.json'}: malformed spine_geometry") from None
+    if not isinstance(report.get("parameters"), dict):
+        raise InputError(f"{folder / 'positioning.json'}: no parameters table")
     try:
         with np.load(folder / "trajectories.npz", allow_pickle=False) as z:
             missing = [k for k in TRAJECTORY_KEYS if k not in z.files]
             if missing:
                 raise InputError(f"{folder / 'trajectories.npz'}: missing {', '.join(missing)}")
             arrays = {k: np.asarray(z[k]) for k in TRAJECTORY_KEYS}
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{folder / 'trajectories.npz'}: unreadable ({exc})") from None
+            cycles = np.asarray(z["cycles"]) if "cycles" in z.files else None
+    except InputError:
+        raise
+    except Exception as exc:  # zip, pickle and format errors: any unreadable file is bad input
+        msg = f"{folder / 'trajectories.npz'}: unreadable ({exc})".splitlines()[0]
+        raise InputError(msg) from None
     where = folder / "trajectories.npz"
     t, tip, pivot = arrays["t"], arrays["tip_xyz_mm"], arrays["pivot_xyz_mm"]
     n = len(pivot)
@@ -82,14 +94,35 @@ def load_positioning(folder: str | Path) -> Positioning:
     for key, shape in shapes.items():
         if arrays[key].shape != shape:
             raise InputError(f"{where}: {key} has shape {arrays[key].shape}, expected {shape}")
+    for key in ("t", "tip_xyz_mm", "pivot_xyz_mm", "target_xy_mm", "iteration_end_s"):
+        if not np.issubdtype(arrays[key].dtype, np.floating):
+            raise InputError(f"{where}: {key} must hold floating-point numbers")
+    if not np.issubdtype(arrays["spine"].dtype, np.integer):
+        raise InputError(f"{where}: spine must hold integers")
+    if arrays["iteration_end_s"].ndim != 1 or not np.isfinite(arrays["iteration_end_s"]).all():
+        raise InputError(f"{where}: iteration_end_s must be a finite 1-D array")
     for key in ("t", "tip_xyz_mm", "pivot_xyz_mm"):
         if not np.isfinite(arrays[key]).all():
             raise InputError(f"{where}: {key} holds NaN or infinite values")
+    if len(t) == 0 or n == 0:
+        raise InputError(f"{where}: no samples or no spines to check")
     if len(t) > 1 and np.any(np.diff(t) < 0):
         raise InputError(f"{where}: t is not non-decreasing")
+    if np.ptp(pivot[:, 2]) > 1e-9:
+        raise InputError(f"{where}: the pivots must share one height (a flat focal plane)")
+    length = float(report["spine_geometry"]["length_mm"])
+    arm = tip - pivot[None]
+    if np.abs(np.linalg.norm(arm, axis=2) / length - 1).max() > LENGTH_TOLERANCE or np.any(
+        arm[..., 2] <= 0
+    ):
+        raise InputError(
+            f"{where}: tips must lie at the spine length ({length:g} mm) above their pivots"
+        )
+    if cycles is not None and cycles.shape != (len(arrays["iteration_end_s"]), n):
+        cycles = None
     return Positioning(
         t, tip, pivot, arrays["spine"].astype(int), arrays["target_xy_mm"],
-        arrays["iteration_end_s"], report,
+        arrays["iteration_end_s"], report, cycles,
     )  # fmt: skip
 
 
@@ -103,9 +136,15 @@ def _allocation_envelopes(folder: Path, pos: Positioning) -> tuple[dict, int]:
     try:
         summary = json.loads((folder / "summary.json").read_text())
         env = summary["constraints"]["envelopes"]
+        float(env["error_fraction"]), float(env["clearance_at_equal_height_mm"])
         homes = Table.read(folder / "homes.fits", format="fits")
         alloc = Table.read(folder / "allocation.fits", format="fits")
-    except Exception as exc:  # noqa: BLE001 - any unreadable file is one bad input
+        for table, cols in ((homes, ("PASS", "SPINE", "HOME_X_MM", "HOME_Y_MM")),
+                            (alloc, ("PASS", "SPINE", "X_MM", "Y_MM"))):  # fmt: skip
+            missing = [c for c in cols if c not in table.colnames]
+            if missing:
+                raise KeyError(f"missing column(s) {', '.join(missing)}")
+    except Exception as exc:  # any unreadable or incomplete file is one bad input
         msg = f"--allocation {folder}: unreadable ({exc})".splitlines()[0]
         raise InputError(msg) from None
     p = pos.report.get("parameters", {}).get("pass")
@@ -142,6 +181,28 @@ def _allocation_envelopes(folder: Path, pos: Positioning) -> tuple[dict, int]:
     return env, p
 
 
+def _path_slack_mm(cfg: CheckConfig, pos: Positioning) -> float:
+    """How far a path may stray from the chord between samples: given, or by backend (the fast
+    model moves on chords; a MuJoCo move is a staircase of single steps, one step off at most)."""
+    if cfg.path_slack_um is not None:
+        return cfg.path_slack_um * 1e-3
+    backend = pos.report["parameters"].get("backend")
+    if backend == "fast":
+        return 0.0
+    try:
+        preset = pos.report["spine_preset"]
+        step_um = float(preset["drive"]["amplitude_um"]) * (
+            float(preset["geometry"]["spine_length_mm"])
+            / float(preset["geometry"]["ball_radius_mm"])
+        )
+    except (KeyError, TypeError, ValueError):
+        raise InputError(
+            "positioning.json: no spine_preset drive and geometry to bound the path between "
+            "samples; give --path-slack-um"
+        ) from None
+    return step_um * 1e-3
+
+
 def envelope_conflicts(pos: Positioning, pairs: np.ndarray, e: float, clearance: float):
     from allocator.envelopes import envelopes_conflict
 
@@ -164,6 +225,25 @@ class CheckRun:
     clearance_mm: float
     pass_number: int
     seconds: dict
+    path_slack_mm: float
+
+    def pair_moves(self, mask=None) -> int:
+        """Pair-iterations in which at least one spine of the pair moved (``mask``: of pairs)."""
+        pairs = self.result.pairs if mask is None else self.result.pairs[mask]
+        cyc = self.positioning.cycles
+        if cyc is None:
+            return int(len(pairs) * max(len(self.positioning.iteration_end_s), 1))
+        moving = cyc > 0
+        return int(np.sum(moving[:, pairs[:, 0]] | moving[:, pairs[:, 1]]))
+
+    def pairs_driven(self, mask=None) -> int:
+        """Pairs with at least one spine that moved in the run."""
+        pairs = self.result.pairs if mask is None else self.result.pairs[mask]
+        cyc = self.positioning.cycles
+        if cyc is None:
+            return int(len(pairs))
+        moved = (cyc > 0).any(axis=0)
+        return int(np.sum(moved[pairs[:, 0]] | moved[pairs[:, 1]]))
 
 
 def run_check(cfg: CheckConfig) -> CheckRun:
@@ -176,13 +256,7 @@ def run_check(cfg: CheckConfig) -> CheckRun:
     e = float(env["error_fraction"]) if cfg.error_fraction is None else cfg.error_fraction
     clearance = float(env["clearance_at_equal_height_mm"])
     parts = SpineParts.from_shape(pos.report["spine_geometry"])
-    if cfg.path_slack_um is None:
-        drive = pos.report.get("spine_preset", {}).get("drive", {})
-        geometry = pos.report.get("spine_preset", {}).get("geometry", {})
-        lever = geometry.get("spine_length_mm", 250.0) / geometry.get("ball_radius_mm", 4.0)
-        slack_mm = 2 * drive.get("amplitude_um", 0.1) * lever * 1e-3  # two steps: a staircase
-    else:
-        slack_mm = cfg.path_slack_um * 1e-3
+    slack_mm = _path_slack_mm(cfg, pos)
     t0 = time.perf_counter()
     result = check_trajectories(
         pos.t, pos.tip, pos.pivot, parts, path_slack_mm=slack_mm,
@@ -196,7 +270,7 @@ def run_check(cfg: CheckConfig) -> CheckRun:
         result.collided, np.searchsorted(ends, np.nan_to_num(result.t_first_s), side="left") + 1, 0
     )
     seconds = {"collision_check": t1 - t0, "envelopes": t2 - t1}
-    return CheckRun(cfg, pos, result, conflict, iteration, e, clearance, p, seconds)
+    return CheckRun(cfg, pos, result, conflict, iteration, e, clearance, p, seconds, slack_mm)
 
 
 def confusion(run: CheckRun) -> dict:
@@ -230,7 +304,7 @@ def check_dict(run: CheckRun) -> dict:
             "pass": run.pass_number,
             "error_fraction": run.error_fraction,
             "clearance_at_equal_height_mm": run.clearance_mm,
-            "path_slack_um": run.config.path_slack_um,
+            "path_slack_um": run.path_slack_mm * 1e3,
             "resolution_um": run.config.resolution_um,
         },
         "counts": {
@@ -238,8 +312,9 @@ def check_dict(run: CheckRun) -> dict:
             "neighbour_pairs": int(len(r.pairs)),
             "samples": int(len(run.positioning.t)),
             "iterations": n_iter,
-            "pair_moves": int(len(r.pairs) * max(n_iter, 1)),
+            "pair_moves": run.pair_moves(),
             "collisions": int(r.collided.sum()),
+            "unresolved_contacts": r.unresolved_contacts,
             "undecided_intervals": r.undecided_intervals,
             "fcl_distance_calls": r.fcl_calls,
             "prefilter_evaluations": r.prefilter_evaluations,

@@ -384,8 +384,8 @@ def run_calibrate_command(args) -> int:
         print(
             f"{b['scheme']}, spread x{b['spread_scale']:g}, {b['axes']} axes: smallest safe e = "
             + (
-                f"{e:g} (yield {b['yield_pct_at_smallest']:.2f}%; miss rate < {rate:.1e} per "
-                "allowed pair-move at 95%)"
+                f"{e:g} (yield {b['yield_pct_at_smallest']:.2f}%"
+                + (f"; miss rate < {rate:.1e} per allowed pair and pass at 95%)" if rate else ")")
                 if e is not None
                 else "none in the grid"
             )

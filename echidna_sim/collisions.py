@@ -6,11 +6,14 @@ closer than the sum of their largest tip offsets plus twice the largest part rad
 lies within the tip's lateral offset of its pivot's vertical line, scaled by its height).
 
 Sampling.  Between two trajectory samples a spine's points move by at most the chord of its tip
-times ``reach / length`` plus ``path_slack_mm`` (a MuJoCo move is a staircase of steps, not the
-chord).  An interval is safe when the prefilter's capsule distance at its start, less both
-spines' motion bounds, stays positive; otherwise FCL measures the real shapes there, bisecting
-the interval (poses interpolated along the chord) until it is safe, a contact is found, or the
-motion bound falls under ``resolution_mm``.  So discrete sampling stays conservative.
+times ``reach / length``, and stray from the chord by at most ``path_slack_mm`` (0 for the fast
+model, whose paths are chords; a MuJoCo move is a staircase of steps).  An interval is safe when
+the capsule distance at one of its ends exceeds both spines' chord bounds plus their slack;
+otherwise FCL measures the real shapes, bisecting the interval (poses on the chord) with the
+slack kept whole at every depth, until each piece is proven safe or a contact is found.  A piece
+narrower than ``resolution_mm`` that FCL cannot prove clear by the slack counts as a contact
+(``unresolved`` among them): discrete sampling stays conservative.  A single sample is checked
+by FCL wherever its capsules overlap.
 """
 
 from __future__ import annotations
@@ -80,13 +83,16 @@ def capsule_clearance(parts, pivots, axes, pairs, part_pairs) -> np.ndarray:
 @dataclass
 class CheckResult:
     pairs: np.ndarray  # [K, 2] spine positions (indices into the trajectories' spines)
-    min_distance_mm: np.ndarray  # [K] smallest real-shape distance seen (capsule bound if safe)
+    min_distance_mm: np.ndarray  # [K] smallest distance: FCL's on the real shapes where it
+    # looked, else the capsules' lower bound at the samples; 0 for a contact
     collided: np.ndarray  # [K] bool
     t_first_s: np.ndarray  # [K] time of the first contact (NaN: none)
     sample_first: np.ndarray  # [K] interval index of the first contact (-1: none)
     fcl_calls: int
     prefilter_evaluations: int
     undecided_intervals: int
+    unresolved_contacts: int  # contacts counted because FCL could not prove them clear by the
+    # path slack at the resolution (a conservative verdict, not a measured overlap)
 
 
 def check_trajectories(
@@ -101,16 +107,19 @@ def check_trajectories(
     """Check every neighbour pair over every sample interval of the trajectories."""
     n_s, n = tip_xyz_mm.shape[:2]
     axes = spine_axes(pivot_xyz_mm[None], tip_xyz_mm)  # [S, N, 3]
+    if n_s == 0 or n == 0:
+        raise ValueError("trajectories need at least one sample and one spine")
     offsets = np.hypot(*(tip_xyz_mm[..., :2] - pivot_xyz_mm[None, :, :2]).transpose(2, 0, 1))
     reach = offsets.max(axis=0) * parts.reach_mm / parts.length_mm
     if pairs is None:
         pairs = neighbour_pairs(pivot_xyz_mm[:, :2], reach, float(parts.radius_mm.max()))
-    max_tilt = float(np.arctan2(offsets.max(), parts.length_mm)) if n else 0.0
+    max_tilt = float(np.arcsin(min(offsets.max() / parts.length_mm, 1.0)))
     part_pairs = parts.close_pairs(max_tilt)
     clear = capsule_clearance(parts, pivot_xyz_mm, axes, pairs, part_pairs)  # [K, S]
     # motion bound of each spine over each interval: chord of the tip, scaled to the reach
     chord = np.linalg.norm(np.diff(tip_xyz_mm, axis=0), axis=2) if n_s > 1 else np.zeros((0, n))
-    bound = chord * parts.reach_mm / parts.length_mm + path_slack_mm * (chord > 0)  # [S-1, N]
+    bound = chord * parts.reach_mm / parts.length_mm  # [S-1, N]
+    slack = path_slack_mm * (chord > 0)  # a spine at rest does not stray
     k_n = len(pairs)
     min_d = clear.min(axis=1) if n_s else np.full(k_n, np.inf)
     collided = np.zeros(k_n, bool)
@@ -118,36 +127,52 @@ def check_trajectories(
     s_first = np.full(k_n, -1)
     fcl_calls = 0
     undecided = 0
+    unresolved = 0
+    spines: dict[int, FclSpine] = {}
+
+    def fcl_pair(i, j):
+        for spine in (i, j):
+            if spine not in spines:
+                spines[spine] = FclSpine(parts)
+        return spines[i], spines[j]
+
+    if n_s == 1 and k_n:  # one sample: FCL wherever the capsules touch
+        for k in np.nonzero(clear[:, 0] <= 0)[0]:
+            i, j = pairs[k]
+            fa, fb = fcl_pair(i, j)
+            fa.pose(pivot_xyz_mm[i], axes[0, i])
+            fb.pose(pivot_xyz_mm[j], axes[0, j])
+            d, hit = fa.distance(fb, part_pairs)
+            fcl_calls += len(part_pairs)
+            min_d[k] = 0.0 if hit else d
+            if hit:
+                collided[k], t_first[k], s_first[k] = True, t_s[0], 0
     if n_s > 1 and k_n:
         pad = bound[:, pairs[:, 0]].T + bound[:, pairs[:, 1]].T  # [K, S-1]
-        unsafe = clear[:, :-1] - pad <= 0  # interval s -> s+1 not proven safe by its start
-        unsafe &= clear[:, 1:] - pad <= 0  # ... nor by its end
-        still = clear[:, [-1]] <= 0  # a last sample in contact
-        todo = np.nonzero(unsafe.any(axis=1) | still[:, 0])[0]
-        spines: dict[int, FclSpine] = {}
-        for k in todo:
+        strays = slack[:, pairs[:, 0]].T + slack[:, pairs[:, 1]].T
+        unsafe = clear[:, :-1] - pad - strays <= 0  # interval s -> s+1 not proven safe by its start
+        unsafe &= clear[:, 1:] - pad - strays <= 0  # ... nor by its end
+        for k in np.nonzero(unsafe.any(axis=1))[0]:
             i, j = pairs[k]
-            for spine in (i, j):
-                if spine not in spines:
-                    spines[spine] = FclSpine(parts)
-            fa, fb = spines[i], spines[j]
+            fa, fb = fcl_pair(i, j)
             intervals = np.nonzero(unsafe[k])[0]
             undecided += len(intervals)
             seen = []
             for s in intervals:
-                hit, dmin, t_hit, calls = _resolve(
+                hit, dmin, t_hit, calls, open_ = _resolve(
                     fa, fb, part_pairs, pivot_xyz_mm[i], pivot_xyz_mm[j],
                     tip_xyz_mm[s, i], tip_xyz_mm[s + 1, i], tip_xyz_mm[s, j], tip_xyz_mm[s + 1, j],
-                    t_s[s], t_s[s + 1], bound[s, i] + bound[s, j], resolution_mm,
+                    t_s[s], t_s[s + 1], pad[k, s], strays[k, s], resolution_mm,
                 )  # fmt: skip
                 fcl_calls += calls
                 seen.append(dmin)
                 if hit:
                     collided[k] = True
+                    unresolved += open_
                     t_first[k], s_first[k] = t_hit, s
                     break
-            if seen:
-                min_d[k] = min(min_d[k], *seen) if not collided[k] else min(seen)
+            # where FCL looked, its real-shape distance replaces the capsule bound
+            min_d[k] = 0.0 if collided[k] else min(seen)
     return CheckResult(
         pairs=np.asarray(pairs),
         min_distance_mm=min_d,
@@ -157,6 +182,7 @@ def check_trajectories(
         fcl_calls=fcl_calls,
         prefilter_evaluations=int(clear.size * len(part_pairs)),
         undecided_intervals=undecided,
+        unresolved_contacts=unresolved,
     )
 
 
@@ -166,10 +192,13 @@ def _pose_at(fa, pivot, tip0, tip1, f):
     fa.pose(pivot, axis)
 
 
-def _resolve(fa, fb, part_pairs, pa, pb, a0, a1, b0, b1, t0, t1, pad, resolution):
-    """FCL over one interval: bisect until safe, in contact, or finer than ``resolution``.
+def _resolve(fa, fb, part_pairs, pa, pb, a0, a1, b0, b1, t0, t1, pad, slack, resolution):
+    """FCL over one interval, bisecting: each piece is safe when the real-shape distance at one
+    end exceeds the chord bound of the piece plus the whole path slack.
 
-    Returns (hit, smallest distance seen, time of first contact, FCL calls).
+    Returns (hit, smallest distance seen, time of first contact, FCL calls, unresolved): a piece
+    whose chord bound is under ``resolution`` and that is still not proven safe is a contact,
+    ``unresolved`` unless FCL saw the shapes overlap.
     """
     calls = 0
     best = np.inf
@@ -188,18 +217,18 @@ def _resolve(fa, fb, part_pairs, pa, pb, a0, a1, b0, b1, t0, t1, pad, resolution
 
     while stack:
         lo, hi = stack.pop()  # depth-first from the interval's start: the first contact first
-        width_pad = pad * (hi - lo)
+        chord = pad * (hi - lo)
         d_lo, d_hi = dist(lo), dist(hi)
-        best = min(best, d_lo, d_hi)
+        best = min(best, max(d_lo, 0.0), max(d_hi, 0.0))
         if d_lo < 0:
-            return True, min(best, 0.0), t0 + lo * (t1 - t0), calls
-        if d_lo - width_pad > 0 or d_hi - width_pad > 0:
+            return True, 0.0, t0 + lo * (t1 - t0), calls, 0
+        if d_lo - chord - slack > 0 or d_hi - chord - slack > 0:
             continue
-        if width_pad <= resolution:
+        if chord <= resolution:
             if d_hi < 0:
-                return True, 0.0, t0 + hi * (t1 - t0), calls
-            continue
+                return True, 0.0, t0 + hi * (t1 - t0), calls, 0
+            return True, 0.0, t0 + lo * (t1 - t0), calls, 1  # not provably clear: conservative
         mid = 0.5 * (lo + hi)
         stack.append((mid, hi))
         stack.append((lo, mid))
-    return False, float(best), np.nan, calls
+    return False, float(best), np.nan, calls, 0

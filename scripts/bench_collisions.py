@@ -23,9 +23,16 @@ from pathlib import Path
 import numpy as np
 
 from echidna_sim._segment_kernel import segment_distances
-from echidna_sim.cli import main as cli
+from echidna_sim.cli import main as _cli
 from echidna_sim.shapes import FclSpine, SpineParts, spine_axes
 from echidna_sim.spine_model import load_spine_preset, spine_shape
+
+
+def cli(args: list[str]) -> int:
+    rc = _cli(args)
+    if rc not in (0, 1):  # 1: the check found a collision, a valid outcome here
+        raise SystemExit(f"echidna-sim {args[0]} failed with exit code {rc}")
+    return rc
 
 
 def prefilter_rate(n: int = 1_000_000) -> float:

@@ -22,7 +22,16 @@ from pathlib import Path
 
 import numpy as np
 
-from echidna_sim.cli import main as cli
+from echidna_sim.cli import main as _cli
+
+
+def cli(args: list[str]) -> int:
+    """Run one command; stop on anything but success (0) or a found collision (1)."""
+    rc = _cli(args)
+    if rc not in (0, 1):
+        raise SystemExit(f"echidna-sim {' '.join(args[:1])} failed with exit code {rc}")
+    return rc
+
 
 FIELDS = {"desi-echidna": 5, "4most-aesop": 3}
 
@@ -174,7 +183,12 @@ def main(argv=None) -> int:
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(results, indent=2, default=float) + "\n")
     print(f"run folders: {work}")
-    return 0
+    ok = golf_missed == 0 and naive_hits + thin_hits > 0
+    if golf_missed:
+        print("FAILED: the paper's envelopes missed collisions under golf")
+    if naive_hits + thin_hits == 0:
+        print("FAILED: no run produced a collision: the checker was not shown able to fail")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

@@ -240,3 +240,47 @@ def test_calibrate_bad_input_exit_2(tmp_path, capsys):
     args += ["--passes", "1", "--seed", "1", "--error-fractions", "0.2,x"]
     assert main([*args, "--out", str(tmp_path / "o")]) == 2
     assert "--error-fractions" in capsys.readouterr().err
+
+
+def test_path_slack_is_kept_whole_when_bisecting(parts):
+    """Ferrules ending 5 um apart: clear on the chord, but not provably clear of a staircase."""
+    t, tips, pivots = _crossing_trajectory(parts, False)
+    r_tip = parts.radius_mm[parts.names.index("ferrule")]
+    stop = (9.542 - 2 * r_tip - 0.005) / 2
+    keep = tips[:, 0, 0] <= stop
+    t, tips = t[keep], tips[keep].copy()
+    for spine, sign in ((0, 1.0), (1, -1.0)):
+        x = pivots[spine, 0] + sign * stop
+        tips[-1, spine] = [x, 0.0, np.sqrt(parts.length_mm**2 - (x - pivots[spine, 0]) ** 2)]
+    chord = check_trajectories(t, tips, pivots, parts, path_slack_mm=0.0)
+    k = [tuple(p) for p in chord.pairs].index((0, 1))
+    assert not chord.collided[k] and 0.004 < chord.min_distance_mm[k] < 0.006
+    stairs = check_trajectories(t, tips, pivots, parts, path_slack_mm=0.0125)
+    assert stairs.collided[k] and stairs.unresolved_contacts == 1
+
+
+def test_a_single_sample_is_checked(parts):
+    _, tips, pivots = _crossing_trajectory(parts, False)
+    r = check_trajectories(np.zeros(1), tips[-1:], pivots, parts)  # tips overlapping
+    k = [tuple(p) for p in r.pairs].index((0, 1))
+    assert r.collided[k] and r.min_distance_mm[k] == 0.0
+
+
+def test_pruned_part_pairs_cannot_meet(parts):
+    """Part pairs left out by close_pairs stay apart even for two spines on one pivot."""
+    max_tilt = np.arcsin(12.0 / parts.length_mm)
+    kept = {tuple(p) for p in parts.close_pairs(max_tilt)}
+    left = [(p, q) for p in range(parts.n) for q in range(parts.n) if (p, q) not in kept]
+    assert left
+    rng = np.random.default_rng(4)
+    for _ in range(2000):
+        axes = []
+        for _ in range(2):
+            tilt, az = max_tilt * np.sqrt(rng.random()), 2 * np.pi * rng.random()
+            axes.append([np.sin(tilt) * np.cos(az), np.sin(tilt) * np.sin(az), np.cos(tilt)])
+        ua, ub = np.array(axes)
+        for p, q in left:
+            a0, a1 = ua * parts.z0_mm[p], ua * parts.z1_mm[p]
+            b0, b1 = ub * parts.z0_mm[q], ub * parts.z1_mm[q]
+            gap = segment_distance(a0, a1, b0, b1) - parts.radius_mm[p] - parts.radius_mm[q]
+            assert gap > 0
