@@ -11,32 +11,30 @@ import numpy as np
 
 from allocator._jit import njit
 
-__all__ = ["segment_distance", "segment_distances"]
+__all__ = ["segment_distance", "segment_distance_xyz", "segment_distances"]
 
 _EPS = 1e-15
 
 
 @njit
-def segment_distance(p0, p1, q0, q1) -> float:
-    """Distance between segments p0-p1 and q0-q1 (3-vectors)."""
-    d1 = p1 - p0
-    d2 = q1 - q0
-    r = p0 - q0
-    a = d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2]
-    e = d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2]
-    f = d2[0] * r[0] + d2[1] * r[1] + d2[2] * r[2]
+def segment_distance_xyz(px, py, pz, ux, uy, uz, qx, qy, qz, vx, vy, vz) -> float:
+    """Distance between segments p + s u and q + t v (s, t in [0, 1]), from scalars."""
+    rx, ry, rz = px - qx, py - qy, pz - qz
+    a = ux * ux + uy * uy + uz * uz
+    e = vx * vx + vy * vy + vz * vz
+    f = vx * rx + vy * ry + vz * rz
     if a <= _EPS and e <= _EPS:
         s, t = 0.0, 0.0
     elif a <= _EPS:
         s = 0.0
         t = min(max(f / e, 0.0), 1.0)
     else:
-        c = d1[0] * r[0] + d1[1] * r[1] + d1[2] * r[2]
+        c = ux * rx + uy * ry + uz * rz
         if e <= _EPS:
             t = 0.0
             s = min(max(-c / a, 0.0), 1.0)
         else:
-            b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+            b = ux * vx + uy * vy + uz * vz
             denom = a * e - b * b
             s = min(max((b * f - c * e) / denom, 0.0), 1.0) if denom > _EPS * a * e else 0.0
             t = (b * s + f) / e
@@ -46,10 +44,19 @@ def segment_distance(p0, p1, q0, q1) -> float:
             elif t > 1.0:
                 t = 1.0
                 s = min(max((b - c) / a, 0.0), 1.0)
-    dx = p0[0] + d1[0] * s - q0[0] - d2[0] * t
-    dy = p0[1] + d1[1] * s - q0[1] - d2[1] * t
-    dz = p0[2] + d1[2] * s - q0[2] - d2[2] * t
+    dx = rx + ux * s - vx * t
+    dy = ry + uy * s - vy * t
+    dz = rz + uz * s - vz * t
     return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit
+def segment_distance(p0, p1, q0, q1) -> float:
+    """Distance between segments p0-p1 and q0-q1 (3-vectors)."""
+    return segment_distance_xyz(
+        p0[0], p0[1], p0[2], p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2],
+        q0[0], q0[1], q0[2], q1[0] - q0[0], q1[1] - q0[1], q1[2] - q0[2],
+    )  # fmt: skip
 
 
 @njit

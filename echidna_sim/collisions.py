@@ -24,8 +24,8 @@ import numpy as np
 
 from allocator._jit import njit
 
-from ._segment_kernel import segment_distance
-from .shapes import FclSpine, SpineParts, part_segments, spine_axes
+from ._segment_kernel import segment_distance_xyz
+from .shapes import FclSpine, SpineParts, spine_axes
 
 __all__ = ["neighbour_pairs", "CheckResult", "check_trajectories", "capsule_clearance"]
 
@@ -46,19 +46,29 @@ def neighbour_pairs(pivot_xy_mm: np.ndarray, reach_mm: np.ndarray, radius_mm: fl
 
 
 @njit
-def _capsule_clearance(a0, a1, b0, b1, radius, pairs, part_pairs, out):
-    """out[k, s] = min over part pairs of capsule distance for pair k at sample s.
+def _capsule_clearance(pivots, axes, z0, z1, radius, pairs, part_pairs, out):
+    """out[k, s] = min over part pairs of the capsule distance of pair k at sample s.
 
-    a0, a1: [S, N, P, 3] segment ends per sample, spine and part.
+    ``pivots`` [N, 3], ``axes`` [S, N, 3] unit axes; part m spans z0[m]..z1[m] on the axis.
     """
-    n_s = a0.shape[0]
+    n_s = axes.shape[0]
     for k in range(pairs.shape[0]):
         i, j = pairs[k, 0], pairs[k, 1]
+        pix, piy, piz = pivots[i, 0], pivots[i, 1], pivots[i, 2]
+        pjx, pjy, pjz = pivots[j, 0], pivots[j, 1], pivots[j, 2]
         for s in range(n_s):
+            aix, aiy, aiz = axes[s, i, 0], axes[s, i, 1], axes[s, i, 2]
+            ajx, ajy, ajz = axes[s, j, 0], axes[s, j, 1], axes[s, j, 2]
             best = np.inf
             for m in range(part_pairs.shape[0]):
                 p, q = part_pairs[m, 0], part_pairs[m, 1]
-                d = segment_distance(a0[s, i, p], a1[s, i, p], b0[s, j, q], b1[s, j, q])
+                lp, lq = z1[p] - z0[p], z1[q] - z0[q]
+                d = segment_distance_xyz(
+                    pix + aix * z0[p], piy + aiy * z0[p], piz + aiz * z0[p],
+                    aix * lp, aiy * lp, aiz * lp,
+                    pjx + ajx * z0[q], pjy + ajy * z0[q], pjz + ajz * z0[q],
+                    ajx * lq, ajy * lq, ajz * lq,
+                )  # fmt: skip
                 d -= radius[p] + radius[q]
                 if d < best:
                     best = d
@@ -70,11 +80,10 @@ def capsule_clearance(parts, pivots, axes, pairs, part_pairs) -> np.ndarray:
 
     ``axes`` [S, N, 3] unit spine axes, ``pivots`` [N, 3].
     """
-    a0, a1 = part_segments(parts, pivots[None], axes)
     out = np.empty((len(pairs), axes.shape[0]))
     _capsule_clearance(
-        np.ascontiguousarray(a0), np.ascontiguousarray(a1), np.ascontiguousarray(a0),
-        np.ascontiguousarray(a1), parts.radius_mm, np.ascontiguousarray(pairs, np.int64),
+        np.ascontiguousarray(pivots, float), np.ascontiguousarray(axes, float),
+        parts.z0_mm, parts.z1_mm, parts.radius_mm, np.ascontiguousarray(pairs, np.int64),
         np.ascontiguousarray(part_pairs, np.int64), out,
     )  # fmt: skip
     return out

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SpineParts", "spine_axes", "part_segments", "rotation_z_to", "FclSpine"]
+__all__ = ["SpineParts", "spine_axes", "rotation_z_to", "FclSpine"]
 
 
 @dataclass(frozen=True)
@@ -76,13 +76,6 @@ def spine_axes(pivot_xyz_mm: np.ndarray, tip_xyz_mm: np.ndarray) -> np.ndarray:
     """Unit vectors from pivots to tips, broadcasting over leading axes."""
     v = tip_xyz_mm - pivot_xyz_mm
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def part_segments(parts: SpineParts, pivot_xyz_mm: np.ndarray, axis: np.ndarray):
-    """End points [..., P, 3] of every part's axis segment, for spines at ``pivot``/``axis``."""
-    a = pivot_xyz_mm[..., None, :] + axis[..., None, :] * parts.z0_mm[:, None]
-    b = pivot_xyz_mm[..., None, :] + axis[..., None, :] * parts.z1_mm[:, None]
-    return a, b
 
 
 def rotation_z_to(u: np.ndarray) -> np.ndarray:
