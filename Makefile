@@ -19,6 +19,8 @@ demo: $(STAMP)
 		--passes 5 --seed 1 --exact --out $(DEMO_OUT)/allocation
 	$(BIN)/echidna-sim position --allocation $(DEMO_OUT)/allocation --pass 1 --spines 19 \
 		--seed 1 --no-progress --out $(DEMO_OUT)/position
+	$(BIN)/echidna-sim check --positioning $(DEMO_OUT)/position \
+		--allocation $(DEMO_OUT)/allocation --out $(DEMO_OUT)/check || test $$? -eq 1
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
