@@ -203,6 +203,14 @@ def _path_slack_mm(cfg: CheckConfig, pos: Positioning) -> float:
     return step_um * 1e-3
 
 
+def contact_iterations(collided, t_first_s, iteration_end_s) -> np.ndarray:
+    """1-based iteration of each first contact (0: none).  Iteration k's move and metrology end
+    at ``iteration_end_s[k - 1]``; a contact at exactly that time belongs to iteration k."""
+    ends = np.asarray(iteration_end_s, float)
+    k = np.searchsorted(ends, np.nan_to_num(np.asarray(t_first_s, float)), side="left") + 1
+    return np.where(collided, np.minimum(k, max(len(ends), 1)), 0).astype(np.int64)
+
+
 def envelope_conflicts(pos: Positioning, pairs: np.ndarray, e: float, clearance: float):
     from allocator.envelopes import envelopes_conflict
 
@@ -265,10 +273,7 @@ def run_check(cfg: CheckConfig) -> CheckRun:
     t1 = time.perf_counter()
     conflict = envelope_conflicts(pos, result.pairs, e, clearance)
     t2 = time.perf_counter()
-    ends = np.asarray(pos.iteration_end_s, float)
-    iteration = np.where(
-        result.collided, np.searchsorted(ends, np.nan_to_num(result.t_first_s), side="left") + 1, 0
-    )
+    iteration = contact_iterations(result.collided, result.t_first_s, pos.iteration_end_s)
     seconds = {"collision_check": t1 - t0, "envelopes": t2 - t1}
     return CheckRun(cfg, pos, result, conflict, iteration, e, clearance, p, seconds, slack_mm)
 

@@ -284,3 +284,15 @@ def test_pruned_part_pairs_cannot_meet(parts):
             b0, b1 = ub * parts.z0_mm[q], ub * parts.z1_mm[q]
             gap = segment_distance(a0, a1, b0, b1) - parts.radius_mm[p] - parts.radius_mm[q]
             assert gap > 0
+
+
+def test_contact_iterations_map_times_to_moves():
+    from echidna_sim.check import contact_iterations
+
+    ends = np.array([10.0, 20.0, 30.0])
+    got = contact_iterations(
+        np.array([True, True, True, False, True]),
+        np.array([0.5, 10.0, 10.5, np.nan, 29.0]),
+        ends,
+    )
+    assert list(got) == [1, 1, 2, 0, 3]
