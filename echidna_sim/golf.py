@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -370,7 +370,3 @@ def _detect(
         weak = DEAD_RATIO <= median < WEAK_RATIO
         if weak and not any(f.startswith(("dead_axis", "weak")) for f in faults[i]):
             faults[i].append("weak")
-
-
-def settings_dict(settings: GolfSettings) -> dict:
-    return asdict(settings)

@@ -167,13 +167,6 @@ class NonIdealParams:
         if self.zenith_deg > 90:
             raise InputError(f"{where}: zenith_deg must lie in [0, 90]")
 
-    def ideal(self) -> NonIdealParams:
-        """The same environment with every spread and the dead zone set to zero."""
-        return NonIdealParams(
-            0.0, 0.0, 0.0, 0.0, 0.0, dead_zone_um=0.0, position_gain_sigma=0.0,
-            zenith_deg=self.zenith_deg,
-        )  # fmt: skip
-
 
 _SECTIONS = {
     "geometry": SpineGeometry,
