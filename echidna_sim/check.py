@@ -128,25 +128,16 @@ def load_positioning(folder: str | Path) -> Positioning:
 
 def _allocation_envelopes(folder: Path, pos: Positioning) -> tuple[dict, int]:
     """The allocation's envelope parameters and the pass, after checking it matches."""
-    from astropy.table import Table
+    from .position import read_allocation
 
-    for name in ("summary.json", "homes.fits", "allocation.fits"):
-        if not (folder / name).is_file():
-            raise InputError(f"--allocation {folder}: missing {name}")
+    summary, homes, alloc = read_allocation(folder)
     try:
-        summary = json.loads((folder / "summary.json").read_text())
         env = summary["constraints"]["envelopes"]
         float(env["error_fraction"]), float(env["clearance_at_equal_height_mm"])
-        homes = Table.read(folder / "homes.fits", format="fits")
-        alloc = Table.read(folder / "allocation.fits", format="fits")
-        for table, cols in ((homes, ("PASS", "SPINE", "HOME_X_MM", "HOME_Y_MM")),
-                            (alloc, ("PASS", "SPINE", "X_MM", "Y_MM"))):  # fmt: skip
-            missing = [c for c in cols if c not in table.colnames]
-            if missing:
-                raise KeyError(f"missing column(s) {', '.join(missing)}")
-    except Exception as exc:  # any unreadable or incomplete file is one bad input
-        msg = f"--allocation {folder}: unreadable ({exc})".splitlines()[0]
-        raise InputError(msg) from None
+    except (KeyError, TypeError, ValueError):
+        raise InputError(
+            f"{folder / 'summary.json'}: no envelope constraints (error_fraction, clearance)"
+        ) from None
     p = pos.report.get("parameters", {}).get("pass")
     if not isinstance(p, int):
         raise InputError("positioning.json: no pass number")

@@ -22,7 +22,14 @@ from .golf import GolfResult, GolfSettings, run_golf
 from .nonideal import FAULTS, sample_spine_params
 from .spine_model import SpinePreset, load_spine_preset, spine_shape
 
-__all__ = ["PositionConfig", "PassSelection", "load_pass", "run_position", "write_position"]
+__all__ = [
+    "PositionConfig",
+    "PassSelection",
+    "read_allocation",
+    "load_pass",
+    "run_position",
+    "write_position",
+]
 
 REQUIRED_FILES = ("summary.json", "homes.fits", "allocation.fits")
 BACKENDS = ("mujoco", "fast")
@@ -68,11 +75,12 @@ class PassSelection:
     positioner: dict
 
 
-def load_pass(cfg: PositionConfig) -> PassSelection:
-    """Read the allocation folder and select the pass and the spines."""
+def read_allocation(folder: str | Path):
+    """The allocation folder's ``summary.json``, ``homes.fits`` and ``allocation.fits``, each
+    checked (one-line errors naming the file) -> (summary, homes, allocation)."""
     from astropy.table import Table
 
-    folder = Path(cfg.allocation)
+    folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"--allocation {folder}: no such folder")
     for name in REQUIRED_FILES:
@@ -82,8 +90,7 @@ def load_pass(cfg: PositionConfig) -> PassSelection:
         summary = json.loads((folder / "summary.json").read_text())
     except (ValueError, OSError) as exc:
         raise InputError(f"{folder / 'summary.json'}: unreadable ({exc})") from None
-    positioner = summary.get("positioner") if isinstance(summary, dict) else None
-    if not isinstance(positioner, dict):
+    if not isinstance(summary, dict) or not isinstance(summary.get("positioner"), dict):
         raise InputError(f"{folder / 'summary.json'}: no 'positioner' table (not an allocation?)")
     tables = {}
     for name in ("homes.fits", "allocation.fits"):
@@ -100,6 +107,13 @@ def load_pass(cfg: PositionConfig) -> PassSelection:
         missing = [c for c in cols if c not in table.colnames]
         if missing:
             raise InputError(f"{folder / name}: missing column(s) {', '.join(missing)}")
+    return summary, homes, alloc
+
+
+def load_pass(cfg: PositionConfig) -> PassSelection:
+    """Read the allocation folder and select the pass and the spines."""
+    summary, homes, alloc = read_allocation(cfg.allocation)
+    positioner = summary["positioner"]
     passes = sorted(set(int(p) for p in homes["PASS"]))
     if cfg.pass_number not in passes:
         raise InputError(f"--pass {cfg.pass_number}: the allocation has passes {passes}")
