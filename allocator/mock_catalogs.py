@@ -116,26 +116,34 @@ def desi_mock(field_mm: float, mm_per_deg: float, passes: int, seed: int) -> Moc
 # is ours, every count and NUMOBS chosen so the totals are exact.  High latitude: 21551 LR targets
 # needing 35289 observations, 2189 HR needing 13937; low latitude: 48633 LR needing one each,
 # 2567 HR needing 15669.  HR targets need re-observation on (almost) every tile: with 6 tiles the
-# HR totals need more than 6 for some targets (13937 > 6 x 2189), which can never be completed,
-# as the paper's HR yields (78.9%, 71.2%) allow.  Priorities follow the paper's account: the
-# cluster galaxies and the HR samples are the hard ones, AGN and BAO the bulk.
+# HR totals need 7 for some targets (13937 > 6 x 2189), which can never be completed, as the
+# paper's HR yields (78.9%, 71.2%) allow.
+# The sample sizes follow from Table 2 itself: a type's yield is the observation-weighted mean of
+# its samples' yields.  HR: 78.9 = f 86.7 + (1 - f) 78.7 puts f = 2.5% (1-4% with the rounding) of
+# the HR observations in Halo HR.  LR: 85.3 against samples at 94.5-97.3 needs the cluster galaxies
+# (46.6%) and the disc sample (82.0%) to carry about a third of the observations; with our yields
+# (clusters 46%, disc 91%) that is 6000 cluster galaxies and 6600 disc observations, measured on a
+# 2.5 deg field (README).  Priorities follow the paper's account: AGN and the halo samples first,
+# HR above LR, the bulk samples last.
 # sample: (spine type, [(targets, NUMOBS), ...], PRIORITY, spatial model)
 FOURMOST_HIGH = {
     "AGN": ("LR", [(4000, 2)], 1.5, "poisson"),
-    "BAO": ("LR", [(9000, 1)], 1.0, "lognormal"),
-    "Clusters": ("LR", [(3500, 1)], 1.0, "thomas"),
-    "Halo LR": ("LR", [(2500, 3)], 1.2, "poisson"),
-    "Disk LR": ("LR", [(1500, 3)], 1.2, "gradient"),
-    "Other LR": ("LR", [(364, 2), (687, 3)], 1.0, "poisson"),
-    "Halo HR": ("HR", [(800, 6), (400, 7)], 1.5, "poisson"),
-    "Disk HR": ("HR", [(586, 6), (403, 7)], 1.5, "gradient"),
+    "BAO": ("LR", [(8000, 1)], 1.0, "lognormal"),
+    "Clusters": ("LR", [(6000, 1)], 1.0, "thomas"),
+    "Halo LR": ("LR", [(2000, 3)], 1.2, "poisson"),
+    "Disk LR": ("LR", [(1000, 6), (200, 3)], 1.0, "gradient"),
+    "Other LR": ("LR", [(13, 1), (338, 2)], 1.0, "poisson"),
+    "Halo HR": ("HR", [(56, 6)], 1.5, "poisson"),
+    "Disk HR": ("HR", [(1330, 6), (803, 7)], 1.5, "gradient"),
 }
 FOURMOST_LOW = {
     "Disk LR": ("LR", [(48633, 1)], 1.0, "gradient"),
     "Disk HR": ("HR", [(2300, 6), (267, 7)], 1.5, "gradient"),
 }
 FOURMOST_FIELD_DEG = 5.0
-CLUSTERS_PER_DEG2 = 2.2  # rich clusters: ~64 members each in the high-latitude field
+# rich X-ray clusters of ~64 members, 1' wide: 3.8 per deg^2 for 6000 members on 5 x 5 deg
+# (91 members per cluster gave 36% on a 2.5 deg field; README)
+CLUSTER_MEMBERS = 64
 CLUSTER_SIGMA_ARCMIN = 1.0
 # low latitude: density rising towards the plane, e-fold per 4 deg (a factor 3.5 across 5 deg;
 # 2 deg, a factor 12, left the LR yield at 78% against the paper's 92.9%, README); high
@@ -168,7 +176,7 @@ def fourmost_mock(
         elif model == "lognormal":
             pts = points_from_field(rng, n, field_mm, g, 1.0)
         else:  # thomas: a very clustered sample
-            n_parents = max(int(round(CLUSTERS_PER_DEG2 * (field_mm / mm_per_deg) ** 2)), 1)
+            n_parents = max(int(round(n / CLUSTER_MEMBERS)), 1)
             sigma = CLUSTER_SIGMA_ARCMIN / 60.0 * mm_per_deg
             pts = thomas_points(rng, n, field_mm, n_parents, sigma)
         xy.append(pts)

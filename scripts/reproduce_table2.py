@@ -22,6 +22,8 @@ import numpy as np
 from _common import draw_map
 
 from allocator import AnnealSettings, MeritModel, build_homes, load_positioner
+from allocator.bounds import max_flow_bound
+from allocator.candidates import build_candidates
 from allocator.mock_catalogs import fourmost_mock
 from allocator.strategy import run_survey
 
@@ -58,6 +60,21 @@ COLOURS = {
     "Halo HR": "palegreen",
     "Disk HR": "orange",
 }
+
+
+def type_bounds(pos, homes, mock, tilt_weight) -> dict:
+    """Each spine type's target-yield bound, collisions ignored (max-flow over all the tiles):
+    what the lattice alone allows."""
+    cat = mock.catalog
+    cands = build_candidates(pos, homes, cat, MeritModel(tilt_weight=tilt_weight))
+    ttype = cat.target_type[cands.target]
+    out = {}
+    for t, name in enumerate(pos.type_names):
+        want = int(mock.desired[cat.target_type == t].sum())
+        numobs = np.where(cat.target_type == t, mock.desired, 0).astype(np.int64)
+        flow = max_flow_bound(cands, numobs, ttype == t)
+        out[f"{name} bound"] = 100.0 * flow / want if want else float("nan")
+    return out
 
 
 def main(argv=None) -> int:
@@ -99,6 +116,7 @@ def main(argv=None) -> int:
         row = {f"{k} fibre": v["fibre_yield_pct"] for k, v in y["by_spine_type"].items()}
         row |= {f"{k} target": v["target_yield_pct"] for k, v in y["by_spine_type"].items()}
         row |= {k: v["target_yield_pct"] for k, v in y["by_class"].items()}
+        row |= type_bounds(pos, homes, mock, args.tilt_weight)
         results["runs"][lat] = {
             "yields": row,
             "targets": int(mock.catalog.n_targets),
