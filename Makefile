@@ -14,15 +14,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	rm -rf $(DEMO_OUT)
-	$(BIN)/echidna-sim allocate --geometry desi-echidna --catalog poisson --field-deg 0.4 \
-		--passes 5 --seed 1 --exact --tilt-weight quadratic --out $(DEMO_OUT)/allocation
-	$(BIN)/echidna-sim position --allocation $(DEMO_OUT)/allocation --pass 1 --spines 19 \
-		--seed 1 --no-progress --out $(DEMO_OUT)/position
-	$(BIN)/echidna-sim check --positioning $(DEMO_OUT)/position \
-		--allocation $(DEMO_OUT)/allocation --out $(DEMO_OUT)/check || test $$? -eq 1
-	$(BIN)/echidna-sim losses --allocation $(DEMO_OUT)/allocation \
-		--positioning $(DEMO_OUT)/position --optics desi --out $(DEMO_OUT)/losses
+	$(BIN)/echidna-sim run models/run/demo.toml --out $(DEMO_OUT)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

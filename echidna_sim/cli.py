@@ -28,6 +28,7 @@ from .cli_physics import (
     run_position_command,
     run_stepsize,
 )
+from .cli_run import add_run_parser, add_sweep_parser, run_run_command, run_sweep_command
 from .errors import SimulationError
 
 __all__ = ["main", "build_parser"]
@@ -135,6 +136,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_calibrate_parser(sub)
     add_losses_parser(sub)
     add_optics_parser(sub)
+    add_run_parser(sub)
+    add_sweep_parser(sub)
     return parser
 
 
@@ -331,6 +334,10 @@ def main(argv: list[str] | None = None) -> int:
             return run_losses_command(args)
         if args.command == "optics":
             return run_optics_command(args)
+        if args.command == "run":
+            return run_run_command(args)
+        if args.command == "sweep":
+            return run_sweep_command(args)
         return _presets(args)
     except InputError as exc:
         print(f"echidna-sim: error: {exc}", file=sys.stderr)
@@ -341,8 +348,8 @@ def main(argv: list[str] | None = None) -> int:
     except SimulationError as exc:
         print(f"echidna-sim: simulation failed: {exc}", file=sys.stderr)
         return 3
-    except KeyboardInterrupt:
-        print("echidna-sim: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        print(f"echidna-sim: interrupted{'; ' + str(exc) if str(exc) else ''}", file=sys.stderr)
         return 130
 
 

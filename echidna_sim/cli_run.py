@@ -1,0 +1,85 @@
+"""The end-to-end subcommands of ``echidna-sim``: ``run`` (one configuration, catalogue to verdict
+and report) and ``sweep`` (a study: a grid of configurations on Dask)."""
+
+from __future__ import annotations
+
+import json
+
+from allocator import InputError
+
+__all__ = ["add_run_parser", "run_run_command", "add_sweep_parser", "run_sweep_command"]
+
+
+def add_run_parser(sub) -> None:
+    r = sub.add_parser(
+        "run", help="catalogue -> allocate -> position -> check -> losses -> report, resumable"
+    )
+    r.add_argument("config", help="run configuration TOML (see echidna_sim.run_config)")
+    r.add_argument("--out", required=True, help="output folder (an earlier run's is resumed)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bars")
+    r.add_argument("--json", action="store_true", help="print the verdict as JSON")
+
+
+def run_run_command(args) -> int:
+    from pathlib import Path
+
+    from .cli import check_out_dir
+    from .run import format_verdict, run_pipeline
+    from .run_config import load_run_config
+
+    cfg = load_run_config(args.config)
+    out = check_out_dir(args.out, marker="run.json")
+    text = Path(args.config).read_text()
+    try:
+        v = run_pipeline(cfg, out, progress=not args.no_progress, config_text=text)
+    except KeyboardInterrupt:
+        raise KeyboardInterrupt(f"finished stages are kept in {out}; rerun to resume") from None
+    print(json.dumps(v, indent=2) if args.json else format_verdict(v))
+    return 0 if v["collision_free"] else 1
+
+
+def add_sweep_parser(sub) -> None:
+    s = sub.add_parser("sweep", help="a study: a grid of run configurations on Dask distributed")
+    s.add_argument("study", help="study TOML: [study], [base] run configuration, [grid]")
+    s.add_argument(
+        "--scheduler", help="address of a running Dask scheduler (default: a LocalCluster here)"
+    )
+    s.add_argument("--workers", type=int, help="LocalCluster workers (default: the study's, 2)")
+    s.add_argument("--out", required=True, help="output folder (an earlier sweep's is resumed)")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run_sweep_command(args) -> int:
+    import csv
+
+    from .cli import check_out_dir
+    from .sweep import load_study, run_sweep
+
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be a positive integer, got {args.workers}")
+    study = load_study(args.study)
+    out = check_out_dir(args.out, marker="results.csv")
+    counts = run_sweep(study, out, args.scheduler, args.workers, progress=not args.no_progress)
+    with open(out / "results.csv", newline="") as fh:
+        rows = {r["POINT"]: r for r in csv.DictReader(fh)}
+    axes = study["axes"]
+    print(
+        f"{'point':<13}" + "".join(f"{a[-22:]:>24}" for a in axes)
+        + f"{'yield %':>9}{'collisions':>11}{'missed':>7}{'S/N loss %':>11}"
+    )  # fmt: skip
+    for p in study["points"]:
+        r = rows.get(p["id"])
+        if r is None:
+            continue
+        coll = r["COLLISIONS_FIELD"] or r["COLLISIONS_PATCH"]
+        missed = r["MISSED_FIELD"] or r["MISSED_PATCH"]
+        sn = f"{float(r['SN_LOSS_PCT']):.2f}" if r["SN_LOSS_PCT"] else "-"
+        print(
+            f"{p['id']:<13}" + "".join(f"{str(p['grid'][a])[-22:]:>24}" for a in axes)
+            + f"{float(r['TARGET_YIELD_PCT']):>9.2f}{coll:>11}{missed:>7}{sn:>11}"
+        )  # fmt: skip
+    print(
+        f"{counts['points']} points: {counts['already_done']} already done, {counts['ran']} run, "
+        f"{counts['failed']} failed; results in {out / 'results.csv'}"
+    )
+    return 3 if counts["failed"] else 0

@@ -1,0 +1,243 @@
+"""``report.html``: one self-contained file (figures embedded as PNG data, no scripts, no links
+out), readable offline, built from a run's stage files only: the verdict, the yield table by class
+with its bounds, target maps, golf trajectories, envelope cones, the collision confusion matrix,
+the tilt histogram with its fit, the loss table, and the exact configuration and versions."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+
+from allocator.outputs import atomic_dir, package_versions
+
+from . import report_figures as figs
+from .stages import write_text_atomic
+
+__all__ = ["write_report", "build_report"]
+
+_CSS = """
+body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222;line-height:1.4}
+table{border-collapse:collapse;margin:0.5em 0 1em}td,th{border:1px solid #bbb;padding:2px 8px}
+th{background:#eee}td.n{text-align:right;font-variant-numeric:tabular-nums}
+pre{background:#f6f6f6;padding:0.6em;overflow-x:auto;font-size:85%}
+.bad{color:#b00;font-weight:bold}.good{color:#070;font-weight:bold}img{max-width:100%}
+"""
+
+
+def _esc(x) -> str:
+    return html.escape(str(x))
+
+
+def _num(v, fmt=".2f") -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return format(v, fmt)
+    return str(v)
+
+
+def _table(head: list[str], rows: list[list]) -> str:
+    out = ["<table><tr>" + "".join(f"<th>{_esc(h)}</th>" for h in head) + "</tr>"]
+    for r in rows:
+        cells = []
+        for v in r:
+            cls = ' class="n"' if isinstance(v, int | float) or v is None else ""
+            cells.append(f"<td{cls}>{_esc(_num(v))}</td>")
+        out.append("<tr>" + "".join(cells) + "</tr>")
+    return "\n".join(out) + "</table>"
+
+
+def _img(png: bytes, alt: str) -> str:
+    data = base64.b64encode(png).decode()
+    return f'<img alt="{_esc(alt)}" src="data:image/png;base64,{data}">'
+
+
+def _json(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _yield_section(summary: dict) -> str:
+    y, b = summary["yields"], summary["bounds"]
+    rows = [
+        [name, r["targets"], r["observations_desired"], r["observations_made"],
+         r["target_yield_pct"]]
+        for name, r in list(y["by_class"].items()) + [("TOTAL", y["total"])]
+    ]  # fmt: skip
+    parts = [
+        _table(["class", "targets", "observations wanted", "made", "yield %"], rows),
+        _table(
+            ["spine type", "fibres", "fibre yield %", "target yield %"],
+            [
+                [k, r["fibres"], r["fibre_yield_pct"], r.get("target_yield_pct")]
+                for k, r in y["by_spine_type"].items()
+            ],
+        ),
+    ]
+    bounds = [["max-flow (conflicts ignored)", b["max_flow"]["target_yield_pct"]]]
+    if "lp" in b:
+        bounds.append(["LP relaxation", b["lp"]["target_yield_pct"]])
+    if "exact" in b:
+        ex = b["exact"]
+        state = "optimal" if ex["optimal"] else f"not proven ({ex['status']})"
+        bounds.append([f"exact optimum, MILP ({state})", ex["target_yield_pct"]])
+    bounds.append(["annealing (this allocation)", y["total"]["target_yield_pct"]])
+    parts.append(_table(["bound", "target yield %"], bounds))
+    return "\n".join(parts)
+
+
+def _check_rows(checks: dict) -> list[list]:
+    rows = []
+    for name, c in checks.items():
+        n, m = c["counts"], c["min_clearance_mm"]["all_pairs"]
+        cm = c["confusion"]
+        rows.append(
+            [name, n["spines"], n["pair_moves"], n["collisions"], cm["collided_allowed_missed"],
+             cm["collided_forbidden"], cm["safe_forbidden_conservative"], cm["safe_allowed"],
+             m.get("min")]
+        )  # fmt: skip
+    return rows
+
+
+def _losses_section(losses: Path) -> str:
+    from astropy.table import Table
+
+    t = Table.read(losses / "losses_summary.ecsv")
+    cols = [
+        ("GROUP", "group"),
+        ("KIND", "kind"),
+        ("FIBRES", "fibres"),
+        ("TILT_RMS", "rms tilt t"),
+        ("TILT_DEG_MEAN", "mean tilt deg"),
+        ("TILT_DEG_RMS", "rms tilt deg"),
+        ("RMS_DEFOCUS_UM", "rms defocus um"),
+        ("MEAN_FRD_THROUGHPUT", "FRD T"),
+        ("MEAN_DEFOCUS_THROUGHPUT", "defocus T"),
+        ("MEAN_RELATIVE_THROUGHPUT", "relative T"),
+        ("MEAN_SN_LOSS", "S/N loss %"),
+        ("MEAN_SPEED_LOSS", "speed loss %"),
+        ("CUBIC_K_FIT", "k fit"),
+    ]
+    cols = [(c, h) for c, h in cols if c in t.colnames]
+    rows = []
+    for r in t:
+        row = []
+        for c, _ in cols:
+            v = r[c]
+            if c in ("GROUP", "KIND"):
+                row.append(str(v))
+            elif c == "FIBRES":
+                row.append(int(v))
+            elif c in ("MEAN_SN_LOSS", "MEAN_SPEED_LOSS"):
+                row.append(100.0 * float(v))
+            else:
+                row.append(float(v))
+        rows.append(row)
+    rep = _json(losses / "losses.json")
+    p = rep["parameters"]
+    note = (
+        f"<p>optics {_esc(p['optics']['name'])}, focus {_esc(p['focus_mode'])}, noise regime "
+        f"{_esc(p['noise_regime'])}; throughputs relative to an untilted fibre.</p>"
+    )
+    return note + _table([h for _, h in cols], rows)
+
+
+def build_report(out: Path, cfg: dict, config_text: str) -> str:
+    """The report's HTML, from the stage folders under ``out``."""
+    from .run import format_verdict, planned_stages, verdict
+
+    out = Path(out)
+    alloc = out / "allocation"
+    summary = _json(alloc / "summary.json")
+    v = verdict(out, cfg)
+    v["report"] = None
+    checks = {n: c for n in ("check-patch", "check-field") if (c := _json(out / n / "check.json"))}
+    body = [f"<h1>echidna-sim run: {_esc(cfg['positioner']['geometry'])}</h1>"]
+    state = "good" if v["collision_free"] else "bad"
+    lines = format_verdict(v).splitlines()
+    body.append(f'<p class="{state}">' + "<br>".join(_esc(s) for s in lines) + "</p>")
+    pos = summary["positioner"]
+    c = summary["counts"]
+    body.append(
+        f"<p>{_esc(pos['name'])}: pitch {pos['pitch_mm']:g} mm, patrol {pos['patrol_radius_mm']:g}"
+        f" mm, e = {pos['move_error_fraction']:g}; {c['spines']} spines, {c['targets']} targets "
+        f"({c['candidates']} candidate fibre-target pairs over every pass) from "
+        f"{_esc(cfg['catalog']['source'])}.</p>"
+    )
+    body += ["<h2>Yield by class, with bounds</h2>", _yield_section(summary)]
+    body += ["<h2>Allocated and unallocated targets</h2>", _img(figs.target_maps(alloc), "maps")]
+    for name in ("position-patch", "position-field"):
+        pj = _json(out / name / "positioning.json")
+        if pj is None:
+            continue
+        t = pj["totals"]
+        fe = t["final_error_um"]
+        body.append(
+            f"<h2>Golf positioning ({_esc(name)}, backend {_esc(pj['parameters']['backend'])})</h2>"
+        )
+        body.append(
+            f"<p>{t['within_tolerance']} of {t['allocated']} allocated spines within "
+            f"{pj['parameters']['golf']['tolerance_um']:g} um ({t['within_tolerance_pct']:.1f}%); "
+            f"final error median {_num(fe.get('median'), '.1f')} um, max "
+            f"{_num(fe.get('max'), '.1f')} um; median {t['iterations_median']:g} iterations; "
+            f"instrument time {t['instrument_seconds']:.1f} s.</p>"
+        )
+        if name == "position-patch" or "position-patch" not in planned_stages(cfg):
+            n = int(cfg["report"]["trajectories"])
+            if n:
+                body.append(_img(figs.golf_trajectories(out / name, n), "golf trajectories"))
+    body += [
+        "<h2>Move envelopes (paper Figure 3)</h2>",
+        _img(figs.envelope_cones(alloc, int(cfg["position"]["pass"])), "envelopes"),
+    ]
+    if checks:
+        body.append("<h2>Collisions: physics (FCL) against the envelopes</h2>")
+        body.append(
+            _table(
+                ["check", "spines", "pair-moves", "collisions", "collided, allowed (missed)",
+                 "collided, forbidden", "safe, forbidden", "safe, allowed", "min clearance mm"],
+                _check_rows(checks),
+            )
+        )  # fmt: skip
+        body.append(_img(figs.confusion_matrix(checks), "confusion matrix"))
+    losses = out / "losses"
+    if (losses / "losses.fits").is_file():
+        body += ["<h2>Tilt distribution</h2>", _img(figs.tilt_histogram(losses), "tilts")]
+        body += ["<h2>Light lost to tilting</h2>", _losses_section(losses)]
+    stages = []
+    for name in planned_stages(cfg):
+        rec = _json(out / name / "stage.json")
+        if rec is not None:
+            stages.append([name, rec["hash"][:12], rec["seconds"]])
+    body += ["<h2>Stages</h2>", _table(["stage", "hash", "seconds"], stages)]
+    versions = package_versions() | summary.get("versions", {})
+    try:
+        import mujoco
+
+        versions["mujoco"] = mujoco.__version__
+    except ImportError:  # pragma: no cover - a dependency
+        pass
+    body += [
+        "<h2>Configuration</h2>",
+        "<p>As given:</p>",
+        f"<pre>{_esc(config_text or '(built-in defaults)')}</pre>",
+        "<p>As run (every default filled in):</p>",
+        f"<pre>{_esc(json.dumps(cfg, indent=2, default=str))}</pre>",
+        "<h2>Versions</h2>",
+        _table(["package", "version"], [[k, str(v)] for k, v in sorted(versions.items())]),
+    ]
+    return (
+        '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
+        f"<title>echidna-sim report</title><style>{_CSS}</style></head><body>\n"
+        + "\n".join(body)
+        + "\n</body></html>\n"
+    )
+
+
+def write_report(out: Path, folder: Path, cfg: dict, config_text: str) -> None:
+    """Write ``folder/report.html`` (the stage's own copy) and ``out/report.html``."""
+    text = build_report(out, cfg, config_text)
+    with atomic_dir(folder) as tmp:
+        (tmp / "report.html").write_text(text)
+    write_text_atomic(Path(out) / "report.html", text)

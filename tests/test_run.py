@@ -1,0 +1,170 @@
+"""``echidna-sim run``: the end-to-end stages, the report, resuming, Ctrl-C, bad configurations."""
+
+import json
+import re
+
+import pytest
+
+from echidna_sim.cli import main
+
+SMALL = """
+[positioner]
+geometry = "desi-echidna"
+field_deg = 0.2
+passes = 2
+
+[allocate]
+seed = 3
+trials_per_sp = 3e3
+tilt_weight = "quadratic"
+
+[position]
+patch_spines = 4
+seed = 2
+"""
+
+STAGES = [
+    "allocation",
+    "position-patch",
+    "position-field",
+    "check-patch",
+    "check-field",
+    "losses",
+    "report",
+]
+
+
+def _stage_lines(text):
+    return dict(re.findall(r"^stage (\S+): (.*)$", text, re.M))
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """One small run, shared: the folder and what the first run printed."""
+    root = tmp_path_factory.mktemp("run")
+    config = root / "run.toml"
+    config.write_text(SMALL)
+    out = root / "out"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main(["run", str(config), "--out", str(out), "--no-progress"])
+    return config, out, rc, buf.getvalue()
+
+
+def test_run_writes_every_stage_and_a_verdict(finished):
+    config, out, rc, text = finished
+    assert rc == 0, text
+    lines = _stage_lines(text)
+    assert list(lines) == STAGES
+    assert all(v.startswith("done in") for v in lines.values())
+    for name in STAGES:
+        rec = json.loads((out / name / "stage.json").read_text())
+        assert rec["stage"] == name and len(rec["hash"]) == 64
+    assert "yield:" in text and "check-field: 0 collisions" in text
+    assert "light lost to tilt: S/N" in text
+    # the numbers printed are the stage files' numbers
+    summary = json.loads((out / "allocation" / "summary.json").read_text())
+    assert f"{summary['yields']['total']['target_yield_pct']:.2f}%" in text
+
+
+def test_report_is_one_self_contained_file(finished):
+    config, out, rc, text = finished
+    html = (out / "report.html").read_text()
+    assert html == (out / "report" / "report.html").read_text()
+    assert html.count('src="data:image/png;base64,') == 5  # maps, golf, cones, confusion, tilts
+    assert not re.search(r"""(src|href)=["'](?!data:)""", html)  # nothing to fetch
+    assert "<script" not in html
+    for heading in (
+        "Yield by class, with bounds",
+        "Allocated and unallocated targets",
+        "Golf positioning",
+        "Move envelopes",
+        "Collisions: physics (FCL) against the envelopes",
+        "Tilt distribution",
+        "Light lost to tilting",
+        "Configuration",
+        "Versions",
+    ):
+        assert heading in html
+    assert "trials_per_sp = 3e3" in html  # the configuration exactly as given
+    summary = json.loads((out / "allocation" / "summary.json").read_text())
+    assert f"{summary['bounds']['max_flow']['target_yield_pct']:.2f}" in html
+
+
+def test_rerun_skips_finished_stages_and_redoes_changed_ones(finished, capsys):
+    config, out, rc, _ = finished
+    before = (out / "allocation" / "allocation.fits").read_bytes()
+    assert main(["run", str(config), "--out", str(out), "--no-progress"]) == 0
+    lines = _stage_lines(capsys.readouterr().out)
+    assert all(v == "up to date, skipped" for v in lines.values()), lines
+    # a losses parameter changes: losses and the report run again, nothing upstream
+    changed = out.parent / "changed.toml"
+    changed.write_text(SMALL + '\n[losses]\nnoise = "source"\n')
+    assert main(["run", str(changed), "--out", str(out), "--no-progress"]) == 0
+    lines = _stage_lines(capsys.readouterr().out)
+    redone = [k for k, v in lines.items() if v.startswith("done in")]
+    assert redone == ["losses", "report"]
+    assert (out / "allocation" / "allocation.fits").read_bytes() == before
+    rep = json.loads((out / "losses" / "losses.json").read_text())
+    assert rep["parameters"]["noise_regime"] == "source"
+
+
+def test_ctrl_c_keeps_finished_stages(tmp_path, monkeypatch, capsys):
+    config = tmp_path / "run.toml"
+    config.write_text(SMALL.replace("patch_spines = 4", "patch_spines = 0"))
+    out = tmp_path / "out"
+    import echidna_sim.check as check
+
+    def interrupted(cfg):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(check, "run_check", interrupted)
+    assert main(["run", str(config), "--out", str(out), "--no-progress"]) == 130
+    err = capsys.readouterr().err.strip()
+    assert "interrupted" in err and "rerun to resume" in err and len(err.splitlines()) == 1
+    for name in ("allocation", "position-field"):
+        assert (out / name / "stage.json").is_file()
+    assert not (out / "check-field").exists()
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]  # no half-written stage
+    monkeypatch.undo()
+    assert main(["run", str(config), "--out", str(out), "--no-progress"]) == 0
+    lines = _stage_lines(capsys.readouterr().out)
+    assert lines["allocation"] == "up to date, skipped"
+    assert lines["position-field"] == "up to date, skipped"
+    assert lines["check-field"].startswith("done in")
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[allocat]\nseed = 1\n", "unknown section [allocat]"),
+        ("[allocate]\nsed = 1\n", "[allocate] unknown key 'sed'"),
+        ("[positioner]\nfield_deg = -1\n", "[positioner] field_deg must be > 0"),
+        ("[positioner]\npasses = 2\n[position]\npass = 3\n", "pass 3 beyond the 2 passes"),
+        ('[catalog]\nsource = "nowhere.fits"\n', "no such catalogue file"),
+        ('[allocate]\ntilt_weight = "cubic"\n', "tilt_weight must be one of"),
+        ("[allocate]\nseed = 1.5\n", "seed must be an integer"),
+        ('[position]\nfield = "yes"\n', "field must be true or false"),
+        ("[position]\nfield = false\npatch_spines = 0\n", "nothing to position"),
+        ('[positioner]\ngeometry = "no-such-preset"\n', "no-such-preset"),
+        ('[losses]\noptics = "hubble"\n', "hubble"),
+        ("[positioner\n", "not valid TOML"),
+    ],
+)
+def test_bad_config_one_line_exit_2_nothing_written(tmp_path, capsys, text, message):
+    config = tmp_path / "bad.toml"
+    config.write_text(text)
+    out = tmp_path / "out"
+    assert main(["run", str(config), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("echidna-sim: error:")
+    assert message in err
+    assert not out.exists()
+
+
+def test_missing_config_file(tmp_path, capsys):
+    assert main(["run", str(tmp_path / "none.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "no such configuration file" in capsys.readouterr().err
