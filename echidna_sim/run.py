@@ -261,7 +261,7 @@ def format_verdict(v: dict) -> str:
         clearance = c["min_clearance_mm"]
         lines.append(
             f"{name}: {c['collisions']} collisions in {c['pair_moves']} pair-moves of "
-            f"{c['spines']} spines ({c['missed_by_envelopes']} allowed by the envelopes)"
+            f"{c['spines']} spines, {c['missed_by_envelopes']} of them allowed by the envelopes"
             + (f", minimum clearance {clearance:.3f} mm" if clearance is not None else "")
         )
     if "losses" in v:
