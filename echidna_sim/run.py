@@ -220,11 +220,26 @@ def verdict(out: Path, cfg: dict) -> dict:
         "catalogue": cfg["catalog"]["source"],
         "target_yield_pct": y["target_yield_pct"],
         "upper_bound_pct": s["bounds"]["upper_bound_target_yield_pct"],
+        "exact_optimum_pct": s["bounds"].get("exact", {}).get("target_yield_pct"),
         "fibre_yield_pct": {
             k: t["fibre_yield_pct"] for k, t in s["yields"]["by_spine_type"].items()
         },
+        "positioning": {},
         "checks": {},
     }
+    for name in ("position-patch", "position-field"):
+        pj = _json(out / name / "positioning.json")
+        if pj is not None:
+            t = pj["totals"]
+            v["positioning"][name] = {
+                "backend": pj["parameters"]["backend"],
+                "allocated": t["allocated"],
+                "within_tolerance": t["within_tolerance"],
+                "tolerance_um": pj["parameters"]["golf"]["tolerance_um"],
+                "final_error_um_median": t["final_error_um"].get("median"),
+                "iterations_max": t["iterations_max"],
+                "instrument_seconds": t["instrument_seconds"],
+            }
     for name in ("check-patch", "check-field"):
         c = _json(out / name / "check.json")
         if c is not None:
@@ -255,8 +270,23 @@ def format_verdict(v: dict) -> str:
     fib = ", ".join(f"{k} {p:.2f}%" for k, p in v["fibre_yield_pct"].items())
     lines = [
         f"yield: {v['target_yield_pct']:.2f}% of the wanted observations (upper bound "
-        f"{v['upper_bound_pct']:.2f}%); fibre yield {fib}",
+        f"{v['upper_bound_pct']:.2f}%"
+        + (
+            f", exact optimum {v['exact_optimum_pct']:.2f}%"
+            if v["exact_optimum_pct"] is not None
+            else ""
+        )
+        + f"); fibre yield {fib}",
     ]
+    for name, p in v["positioning"].items():
+        med = p["final_error_um_median"]
+        lines.append(
+            f"{name} ({p['backend']}): {p['within_tolerance']} of {p['allocated']} within "
+            f"{p['tolerance_um']:g} um"
+            + (f", median final error {med:.1f} um" if med is not None else "")
+            + f", at most {p['iterations_max']} iterations, {p['instrument_seconds']:.1f} s to "
+            "configure"
+        )
     for name, c in v["checks"].items():
         clearance = c["min_clearance_mm"]
         lines.append(
