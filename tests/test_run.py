@@ -168,3 +168,36 @@ def test_bad_config_one_line_exit_2_nothing_written(tmp_path, capsys, text, mess
 def test_missing_config_file(tmp_path, capsys):
     assert main(["run", str(tmp_path / "none.toml"), "--out", str(tmp_path / "o")]) == 2
     assert "no such configuration file" in capsys.readouterr().err
+
+
+def test_real_ctrl_c_mid_stage(tmp_path):
+    """SIGINT to the command while MuJoCo positions the patch: exit 130, the allocation kept,
+    nothing half-written; the rerun resumes after the allocation."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    config = tmp_path / "run.toml"
+    config.write_text(SMALL.replace("patch_spines = 4", "patch_spines = 7"))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "echidna_sim.cli", "run", str(config), "--out", str(out)]
+    proc = subprocess.Popen([*cmd, "--no-progress"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 300
+    while not (out / "allocation" / "stage.json").is_file() and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    time.sleep(1.0)  # into the MuJoCo stage
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (stdout, stderr)
+    assert "interrupted" in stderr.strip().splitlines()[-1]
+    assert (out / "allocation" / "stage.json").is_file()
+    assert not (out / "position-patch").exists()
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+    rerun = subprocess.run([*cmd, "--no-progress"], capture_output=True, text=True,
+                           env=os.environ, timeout=600)  # fmt: skip
+    assert rerun.returncode == 0, rerun.stderr
+    assert "stage allocation: up to date, skipped" in rerun.stdout
