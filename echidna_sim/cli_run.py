@@ -4,6 +4,7 @@ and report) and ``sweep`` (a study: a grid of configurations on Dask)."""
 from __future__ import annotations
 
 import json
+import sys
 
 from allocator import InputError
 
@@ -31,7 +32,8 @@ def run_run_command(args) -> int:
     out = check_out_dir(args.out, marker="run.json")
     text = Path(args.config).read_text()
     try:
-        v = run_pipeline(cfg, out, progress=not args.no_progress, config_text=text)
+        log = (lambda line: print(line, file=sys.stderr)) if args.json else print
+        v = run_pipeline(cfg, out, progress=not args.no_progress, config_text=text, log=log)
     except KeyboardInterrupt:
         raise KeyboardInterrupt(f"finished stages are kept in {out}; rerun to resume") from None
     print(json.dumps(v, indent=2) if args.json else format_verdict(v))
