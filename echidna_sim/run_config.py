@@ -23,7 +23,7 @@ from pathlib import Path
 
 from allocator.errors import InputError
 
-__all__ = ["DEFAULTS", "load_run_config", "validate_run_config", "MOCK_SOURCES"]
+__all__ = ["DEFAULTS", "load_run_config", "validate_run_config", "read_toml", "MOCK_SOURCES"]
 
 MOCK_SOURCES = ("poisson", "desi-mock", "4most-high", "4most-low")
 
@@ -179,13 +179,18 @@ def validate_run_config(raw: dict, where: str = "config", base_dir: Path | None 
     return cfg
 
 
+def read_toml(path: Path, what: str) -> dict:
+    """The tables of a TOML file; a missing file or bad TOML is one ``InputError`` line."""
+    if not path.is_file():
+        raise InputError(f"{path}: no such {what} file")
+    try:
+        return tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})".splitlines()[0]) from None
+
+
 def load_run_config(path: str | Path) -> dict:
     """Read and check a run configuration file."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such configuration file")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})".splitlines()[0]) from None
+    raw = read_toml(path, "configuration")
     return validate_run_config(raw, str(path), path.resolve().parent)

@@ -28,12 +28,11 @@ import json
 import os
 import socket
 import time
-import tomllib
 from pathlib import Path
 
 from allocator.errors import InputError
 
-from .run_config import DEFAULTS, validate_run_config
+from .run_config import DEFAULTS, read_toml, validate_run_config
 from .stages import digest
 
 __all__ = ["load_study", "study_points", "run_point", "run_sweep", "RESULT_COLUMNS"]
@@ -74,12 +73,7 @@ def _grid_key(where: str, key: str) -> list[tuple[str, str]]:
 def load_study(path: str | Path) -> dict:
     """Read and check a study: every point's configuration is validated here, up front."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such study file")
-    try:
-        raw = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not valid TOML ({exc})".splitlines()[0]) from None
+    raw = read_toml(path, "study")
     for table in raw:
         if table not in ("study", "base", "grid"):
             raise InputError(f"{path}: unknown table [{table}] (known: study, base, grid)")
