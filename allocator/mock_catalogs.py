@@ -124,7 +124,13 @@ def desi_mock(field_mm: float, mm_per_deg: float, passes: int, seed: int) -> Moc
 # (46.6%) and the disc sample (82.0%) to carry about a third of the observations; with our yields
 # (clusters 46%, disc 91%) that is 6000 cluster galaxies and 6600 disc observations, measured on a
 # 2.5 deg field (README).  Priorities follow the paper's account: AGN and the halo samples first,
-# HR above LR, the bulk samples last.
+# the bulk samples last, and HR before LR.  HR and LR targets never compete for a spine, only
+# through collisions between neighbours, and an HR target's first observation carries
+# 0.75^5 of its weight: at PRIORITY 1.5 the LR neighbours win and the HR yield is 72.5% on a
+# 2.5 deg field (77.2% with no LR targets at all; bound 78.9%), at 30 (an HR first observation
+# outweighs any LR one about five times) 76.2%, at 100 76.9%.  The paper's HR yields, at its
+# bound, need HR to come first (README).
+HR_PRIORITY = 30.0
 # sample: (spine type, [(targets, NUMOBS), ...], PRIORITY, spatial model)
 FOURMOST_HIGH = {
     "AGN": ("LR", [(4000, 2)], 1.5, "poisson"),
@@ -133,22 +139,25 @@ FOURMOST_HIGH = {
     "Halo LR": ("LR", [(2000, 3)], 1.2, "poisson"),
     "Disk LR": ("LR", [(1000, 6), (200, 3)], 1.0, "gradient"),
     "Other LR": ("LR", [(13, 1), (338, 2)], 1.0, "poisson"),
-    "Halo HR": ("HR", [(56, 6)], 1.5, "poisson"),
-    "Disk HR": ("HR", [(1330, 6), (803, 7)], 1.5, "gradient"),
+    "Halo HR": ("HR", [(56, 6)], HR_PRIORITY, "poisson"),
+    "Disk HR": ("HR", [(1330, 6), (803, 7)], HR_PRIORITY, "gradient"),
 }
 FOURMOST_LOW = {
     "Disk LR": ("LR", [(48633, 1)], 1.0, "gradient"),
-    "Disk HR": ("HR", [(2300, 6), (267, 7)], 1.5, "gradient"),
+    "Disk HR": ("HR", [(2300, 6), (267, 7)], HR_PRIORITY, "gradient"),
 }
 FOURMOST_FIELD_DEG = 5.0
-# rich X-ray clusters of ~64 members, 1' wide: 3.8 per deg^2 for 6000 members on 5 x 5 deg
-# (91 members per cluster gave 36% on a 2.5 deg field; README)
+# rich X-ray clusters of ~64 members, 1' wide: 3.75 per deg^2 for 6000 members on 5 x 5 deg
 CLUSTER_MEMBERS = 64
 CLUSTER_SIGMA_ARCMIN = 1.0
-# low latitude: density rising towards the plane, e-fold per 4 deg (a factor 3.5 across 5 deg;
-# 2 deg, a factor 12, left the LR yield at 78% against the paper's 92.9%, README); high
-# latitude: a gentle 1.5 per 5 deg for the disc samples
-GRADIENT_EFOLD_DEG = {"low": 4.0, "high": 12.0}
+# low latitude: density rising towards the plane, LR e-folding per 4 deg (a factor 3.5 across
+# 5 deg; 2 deg, a factor 12, left the LR yield at 78% against the paper's 92.9%), HR per 2 deg
+# (the one number fitted to the table: with 4 deg the HR yield is 6 points above the paper's
+# 71.2%, README); high latitude: a gentle 1.5 per 5 deg for the disc samples
+GRADIENT_EFOLD_DEG = {
+    "low": {"Disk LR": 4.0, "Disk HR": 2.0},
+    "high": {"Disk LR": 12.0, "Disk HR": 12.0},
+}
 
 
 def fourmost_mock(
@@ -158,11 +167,11 @@ def fourmost_mock(
     table = {"high": FOURMOST_HIGH, "low": FOURMOST_LOW}[latitude]
     rng = np.random.default_rng(np.random.SeedSequence([seed, 4, 0 if latitude == "high" else 1]))
     area = (field_mm / (FOURMOST_FIELD_DEG * mm_per_deg)) ** 2
-    efold_mm = GRADIENT_EFOLD_DEG[latitude] * mm_per_deg
     half = 0.5 * field_mm
 
-    def ramp(x, y):  # density in [0, 1], rising with y (towards the Galactic plane)
-        return np.exp((np.asarray(y) - half) / efold_mm) + 0.0 * np.asarray(x)
+    def ramp(efold_deg):  # density in (0, 1], rising with y (towards the Galactic plane)
+        efold_mm = efold_deg * mm_per_deg
+        return lambda x, y: np.exp((np.asarray(y) - half) / efold_mm) + 0.0 * np.asarray(x)
 
     g = gaussian_field(rng, field_mm, power_law_w(ELG_W_AT_1DEG), mm_per_deg, grid=256)
     xy, cls, numobs, prio, ttype = [], [], [], [], []
@@ -172,7 +181,7 @@ def fourmost_mock(
         if model == "poisson":
             pts = uniform_points(rng, n, field_mm)
         elif model == "gradient":
-            pts = uniform_points(rng, n, field_mm, ramp)
+            pts = uniform_points(rng, n, field_mm, ramp(GRADIENT_EFOLD_DEG[latitude][name]))
         elif model == "lognormal":
             pts = points_from_field(rng, n, field_mm, g, 1.0)
         else:  # thomas: a very clustered sample

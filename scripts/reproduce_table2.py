@@ -24,7 +24,7 @@ from _common import draw_map
 from allocator import AnnealSettings, MeritModel, build_homes, load_positioner
 from allocator.bounds import max_flow_bound
 from allocator.candidates import build_candidates
-from allocator.mock_catalogs import fourmost_mock
+from allocator.mock_catalogs import GRADIENT_EFOLD_DEG, fourmost_mock
 from allocator.strategy import run_survey
 
 PAPER = {
@@ -62,6 +62,22 @@ COLOURS = {
 }
 
 
+def adjust(mock, type_names, types, hr_priority):
+    """The mock with only ``types``' targets, and the HR priority overridden (studies)."""
+    cat = mock.catalog
+    if hr_priority is not None:
+        hr = cat.target_type == type_names.index("HR")
+        cat = dataclasses.replace(cat, priority=np.where(hr, hr_priority, cat.priority))
+    if types:
+        keep = np.isin(cat.target_type, [type_names.index(t) for t in types])
+        arrays = ("targetid", "x_mm", "y_mm", "priority", "numobs", "cls", "target_type")
+        cat = dataclasses.replace(cat, **{k: getattr(cat, k)[keep] for k in arrays})
+        mock = dataclasses.replace(
+            mock, lya=mock.lya[keep], lya_good=mock.lya_good[keep], desired=mock.desired[keep]
+        )
+    return dataclasses.replace(mock, catalog=cat)
+
+
 def type_bounds(pos, homes, mock, tilt_weight) -> dict:
     """Each spine type's target-yield bound, collisions ignored (max-flow over all the tiles):
     what the lattice alone allows."""
@@ -71,6 +87,8 @@ def type_bounds(pos, homes, mock, tilt_weight) -> dict:
     out = {}
     for t, name in enumerate(pos.type_names):
         want = int(mock.desired[cat.target_type == t].sum())
+        if not want:
+            continue
         numobs = np.where(cat.target_type == t, mock.desired, 0).astype(np.int64)
         flow = max_flow_bound(cands, numobs, ttype == t)
         out[f"{name} bound"] = 100.0 * flow / want if want else float("nan")
@@ -89,6 +107,15 @@ def main(argv=None) -> int:
         help="how LR and HR share the lattice (default: the preset's, stripes)",
     )
     ap.add_argument("--latitudes", nargs="+", default=["high", "low"], choices=["high", "low"])
+    ap.add_argument(
+        "--types",
+        nargs="+",
+        help="keep only the targets of these spine types (e.g. HR: what the other type costs)",
+    )
+    ap.add_argument("--hr-priority", type=float, help="override the HR samples' PRIORITY")
+    ap.add_argument(
+        "--hr-efold-deg", type=float, help="override the Disk HR density gradient's e-fold, deg"
+    )
     ap.add_argument("--out", default="out/table2")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -98,9 +125,13 @@ def main(argv=None) -> int:
         pos = dataclasses.replace(pos, type_layout=args.type_layout)
     mm_per_deg = 3600.0 * pos.plate_scale_mm_per_arcsec
     results = {"paper": PAPER, "parameters": vars(args), "runs": {}}
+    if args.hr_efold_deg is not None:
+        for lat in GRADIENT_EFOLD_DEG:
+            GRADIENT_EFOLD_DEG[lat]["Disk HR"] = args.hr_efold_deg
     for lat in args.latitudes:
         homes = build_homes(pos, args.field_deg, 6, np.random.default_rng(args.seed))
         mock = fourmost_mock(homes.field_mm, mm_per_deg, lat, args.seed, pos.type_names)
+        mock = adjust(mock, pos.type_names, args.types, args.hr_priority)
         print(f"4MOST {lat} latitude: {mock.catalog.n_targets} targets ...", flush=True)
         t0 = time.perf_counter()
         res = run_survey(
