@@ -123,7 +123,7 @@ def run_allocation(cfg: AllocationConfig, progress: bool = False) -> AllocationR
     timings["anneal"] = result.seconds
     yields = _yields(homes, cat, cands, result)
     t = time.perf_counter()
-    bounds = _bounds(cfg, cands, conf, cat, yields)
+    bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
     timings["bounds"] = time.perf_counter() - t
     return AllocationRun(cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings)
 
@@ -170,7 +170,7 @@ def _run_mock(cfg, pos, homes, timings, t) -> AllocationRun:
     cands, conf = survey.candidates, survey.conflicts
     yields = _yields(homes, cat, cands, result)
     t = time.perf_counter()
-    bounds = _bounds(cfg, cands, conf, cat, yields)
+    bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
     timings["bounds"] = time.perf_counter() - t
     return AllocationRun(
         cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, survey.stages
@@ -202,7 +202,7 @@ def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult)
     )
 
 
-def _bounds(cfg, cands, conf, cat, yields) -> dict:
+def _bounds(cfg, cands, conf, cat, yields, type_names) -> dict:
     desired = yields["total"]["observations_desired"]
     made = yields["total"]["observations_made"]
 
@@ -217,6 +217,21 @@ def _bounds(cfg, cands, conf, cat, yields) -> dict:
     allowed[dead] = False
     flow = max_flow_bound(cands, cat.numobs, allowed)
     out = {"max_flow": {"observations": flow, "target_yield_pct": pct(flow)}}
+    # each class (and spine type) alone, with every fibre it can reach: its own upper bound
+    for key, labels in (("by_class", cat.cls), ("by_spine_type", None)):
+        groups = {}
+        names = np.unique(labels) if labels is not None else range(len(type_names))
+        for g in names:
+            member = labels == g if labels is not None else cat.target_type == g
+            want = int(cat.numobs[member].sum())
+            numobs = np.where(member, cat.numobs, 0)
+            obs = max_flow_bound(cands, numobs, allowed & member[cands.target])
+            name = str(g) if labels is not None else type_names[g]
+            groups[name] = {
+                "max_flow_observations": obs,
+                "max_flow_target_yield_pct": 100.0 * obs / want if want else float("nan"),
+            }
+        out[key] = groups
     want_lp = cfg.lp if cfg.lp is not None else (cfg.exact or cands.n <= LP_MAX_CANDIDATES)
     if want_lp:
         lp = lp_bound(cands, conf, cat.numobs)

@@ -60,20 +60,38 @@ def _json(path: Path):
 
 def _yield_section(summary: dict) -> str:
     y, b = summary["yields"], summary["bounds"]
+
+    def bound(kind, name):
+        return b.get(kind, {}).get(name, {}).get("max_flow_target_yield_pct")
+
     rows = [
         [name, r["targets"], r["observations_desired"], r["observations_made"],
-         r["target_yield_pct"]]
-        for name, r in list(y["by_class"].items()) + [("TOTAL", y["total"])]
+         r["target_yield_pct"], bound("by_class", name)]
+        for name, r in y["by_class"].items()
     ]  # fmt: skip
+    t = y["total"]
+    rows.append(
+        ["TOTAL", t["targets"], t["observations_desired"], t["observations_made"],
+         t["target_yield_pct"], b["upper_bound_target_yield_pct"]]
+    )  # fmt: skip
+    head = ["class", "targets", "observations wanted", "made", "yield %", "upper bound %"]
     parts = [
-        _table(["class", "targets", "observations wanted", "made", "yield %"], rows),
+        _table(head, rows),
+        "<p>A class's bound: the most observations its targets could get with every fibre that "
+        "reaches them and no collisions (max-flow); the total's is the tightest bound below.</p>",
         _table(
-            ["spine type", "fibres", "fibre yield %", "target yield %"],
+            ["spine type", "fibres", "fibre yield %", "target yield %", "upper bound %"],
             [
-                [k, r["fibres"], r["fibre_yield_pct"], r.get("target_yield_pct")]
+                [
+                    k,
+                    r["fibres"],
+                    r["fibre_yield_pct"],
+                    r.get("target_yield_pct"),
+                    bound("by_spine_type", k),
+                ]
                 for k, r in y["by_spine_type"].items()
             ],
-        ),
+        ),  # fmt: skip
     ]
     bounds = [["max-flow (conflicts ignored)", b["max_flow"]["target_yield_pct"]]]
     if "lp" in b:

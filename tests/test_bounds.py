@@ -80,3 +80,31 @@ def test_reassign_annealing_within_one_percent_of_the_optimum():
         ex = run.bounds["exact"]
         assert ex["optimal"]
         assert ex["gap_relative_pct"] <= 1.0
+
+
+def test_class_and_type_bounds_hold_each_group():
+    """Each class's and spine type's own max-flow bound is at least what it got, at most what it
+    wanted, and the groups' bounds add up to at least the joint one (competition only lowers)."""
+    from allocator import AllocationConfig, AnnealSettings, run_allocation
+
+    for geometry, catalog in (("desi-echidna", "desi-mock"), ("4most-echidna", "4most-high")):
+        run = run_allocation(
+            AllocationConfig(
+                geometry=geometry,
+                catalog=catalog,
+                field_deg=0.4,
+                passes=5 if geometry == "desi-echidna" else 6,
+                seed=2,
+                anneal=AnnealSettings(trials_per_sp=2e3),
+            )
+        )
+        b, y = run.bounds, run.yields
+        for kind in ("by_class", "by_spine_type"):
+            assert set(b[kind]) == set(y[kind])
+            total = 0
+            for name, g in b[kind].items():
+                made = y[kind][name]["observations_made"]
+                wanted = y[kind][name]["observations_desired"]
+                assert made <= g["max_flow_observations"] <= wanted
+                total += g["max_flow_observations"]
+            assert total >= b["max_flow"]["observations"]
