@@ -77,7 +77,7 @@ def test_killed_worker_loses_nothing_and_rerun_completes(tmp_path):
     killed = None
     deadline = time.monotonic() + 600
     while time.monotonic() < deadline and proc.poll() is None:
-        rows = _rows(results)
+        rows = [r for r in _rows(results) if ":" in (r.get("WORKER") or "")]  # whole rows
         if 2 <= len(rows) < 10:
             killed = int(rows[-1]["WORKER"].rsplit(":", 1)[1])
             os.kill(killed, signal.SIGKILL)  # the worker is already on its next point
