@@ -4,6 +4,7 @@ and report) and ``sweep`` (a study: a grid of configurations on Dask)."""
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 
 from allocator import InputError
@@ -31,11 +32,16 @@ def run_run_command(args) -> int:
     cfg = load_run_config(args.config)
     out = check_out_dir(args.out, marker="run.json")
     text = Path(args.config).read_text()
+    new = not out.exists()
     try:
         log = (lambda line: print(line, file=sys.stderr)) if args.json else print
         v = run_pipeline(cfg, out, progress=not args.no_progress, config_text=text, log=log)
     except KeyboardInterrupt:
         raise KeyboardInterrupt(f"finished stages are kept in {out}; rerun to resume") from None
+    except InputError:
+        if new:  # bad input found only by a stage (a catalogue's contents): leave nothing
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     print(json.dumps(v, indent=2) if args.json else format_verdict(v))
     return 0 if v["collision_free"] else 1
 

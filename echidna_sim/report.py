@@ -127,12 +127,10 @@ def _losses_section(losses: Path) -> str:
         ("KIND", "kind"),
         ("FIBRES", "fibres"),
         ("TILT_RMS", "rms tilt t"),
-        ("TILT_DEG_MEAN", "mean tilt deg"),
         ("TILT_DEG_RMS", "rms tilt deg"),
         ("RMS_DEFOCUS_UM", "rms defocus um"),
         ("MEAN_FRD_THROUGHPUT", "FRD T"),
         ("MEAN_DEFOCUS_THROUGHPUT", "defocus T"),
-        ("MEAN_RELATIVE_THROUGHPUT", "relative T"),
         ("MEAN_SN_LOSS", "S/N loss %"),
         ("MEAN_SPEED_LOSS", "speed loss %"),
         ("CUBIC_K_FIT", "k fit"),
@@ -170,7 +168,12 @@ def build_report(out: Path, cfg: dict, config_text: str) -> str:
     summary = _json(alloc / "summary.json")
     v = verdict(out, cfg)
     v["report"] = None
-    checks = {n: c for n in ("check-patch", "check-field") if (c := _json(out / n / "check.json"))}
+    planned = planned_stages(cfg)
+    checks = {
+        n: c
+        for n in ("check-patch", "check-field")
+        if n in planned and (c := _json(out / n / "check.json"))
+    }
     body = [f"<h1>echidna-sim run: {_esc(cfg['positioner']['geometry'])}</h1>"]
     state = "good" if v["collision_free"] else "bad"
     lines = format_verdict(v).splitlines()
@@ -186,7 +189,7 @@ def build_report(out: Path, cfg: dict, config_text: str) -> str:
     body += ["<h2>Yield by class, with bounds</h2>", _yield_section(summary)]
     body += ["<h2>Allocated and unallocated targets</h2>", _img(figs.target_maps(alloc), "maps")]
     for name in ("position-patch", "position-field"):
-        pj = _json(out / name / "positioning.json")
+        pj = _json(out / name / "positioning.json") if name in planned else None
         if pj is None:
             continue
         t = pj["totals"]
@@ -196,12 +199,14 @@ def build_report(out: Path, cfg: dict, config_text: str) -> str:
         )
         body.append(
             f"<p>{t['within_tolerance']} of {t['allocated']} allocated spines within "
-            f"{pj['parameters']['golf']['tolerance_um']:g} um ({t['within_tolerance_pct']:.1f}%); "
+            f"{pj['parameters']['golf']['tolerance_um']:g} um "
+            f"({_num(t['within_tolerance_pct'], '.1f')}%); "
             f"final error median {_num(fe.get('median'), '.1f')} um, max "
-            f"{_num(fe.get('max'), '.1f')} um; median {t['iterations_median']:g} iterations; "
+            f"{_num(fe.get('max'), '.1f')} um; "
+            f"median {_num(t['iterations_median'], 'g')} iterations; "
             f"instrument time {t['instrument_seconds']:.1f} s.</p>"
         )
-        if name == "position-patch" or "position-patch" not in planned_stages(cfg):
+        if name == "position-patch" or "position-patch" not in planned:
             n = int(cfg["report"]["trajectories"])
             if n:
                 body.append(_img(figs.golf_trajectories(out / name, n), "golf trajectories"))
@@ -220,7 +225,8 @@ def build_report(out: Path, cfg: dict, config_text: str) -> str:
         )  # fmt: skip
         body.append(_img(figs.confusion_matrix(checks), "confusion matrix"))
     losses = out / "losses"
-    if (losses / "losses.fits").is_file():
+    rep = _json(losses / "losses.json")
+    if rep is not None and rep["summary"]["overall"].get("fibres"):
         body += ["<h2>Tilt distribution</h2>", _img(figs.tilt_histogram(losses), "tilts")]
         body += ["<h2>Light lost to tilting</h2>", _losses_section(losses)]
     stages = []

@@ -134,6 +134,24 @@ def _write_losses(cfg: dict, allocation: Path, positioning: Path):
     return write
 
 
+def _files(paths: dict) -> dict:
+    """Content digests of those of ``paths`` that are files (a catalogue, a positioner or optics
+    TOML): editing the file re-runs the stage, whatever its name."""
+    return {k: file_digest(v) for k, v in paths.items() if Path(v).is_file()}
+
+
+def _position_parameters(cfg: dict, backend: str) -> dict:
+    """The ``[position]`` keys a backend's stage uses: toggling the other stage, or a key only
+    the other backend reads, does not re-run this one."""
+    p = dict(cfg["position"])
+    p.pop("field")
+    if backend == "mujoco":
+        p.pop("spread_scale")
+    else:
+        p.pop("patch_spines")
+    return p
+
+
 def run_pipeline(
     cfg: dict,
     out: str | Path,
@@ -161,18 +179,17 @@ def run_pipeline(
         out / "run.json",
         json.dumps({"config": cfg, "stages": names}, indent=2, default=str) + "\n",
     )
-    source = cfg["catalog"]["source"]
-    alloc_inputs = {"catalogue": file_digest(source)} if Path(source).is_file() else {}
+    alloc_inputs = _files({"catalogue": cfg["catalog"]["source"],
+                           "geometry": cfg["positioner"]["geometry"]})  # fmt: skip
     alloc_params = {k: cfg[k] for k in ("catalog", "positioner", "allocate")}
     try:
         a = runner.run("allocation", alloc_params, alloc_inputs, _write_allocation(cfg, progress))
-        position_params = cfg["position"]
         positioned = {}
         for backend, name in (("mujoco", "position-patch"), ("fast", "position-field")):
             if name in names:
                 positioned[name] = runner.run(
                     name,
-                    position_params,
+                    _position_parameters(cfg, backend),
                     {"allocation": a.hash},
                     _write_position(cfg, a.folder, backend, progress),
                 )
@@ -188,7 +205,8 @@ def run_pipeline(
         runner.run(
             "losses",
             cfg["losses"],
-            {"allocation": a.hash, "positioning": tips.hash},
+            {"allocation": a.hash, "positioning": tips.hash}
+            | _files({"optics": cfg["losses"]["optics"]}),
             _write_losses(cfg, a.folder, tips.folder),
         )
         if report:
@@ -227,7 +245,8 @@ def verdict(out: Path, cfg: dict) -> dict:
         "positioning": {},
         "checks": {},
     }
-    for name in ("position-patch", "position-field"):
+    planned = planned_stages(cfg)
+    for name in [n for n in ("position-patch", "position-field") if n in planned]:
         pj = _json(out / name / "positioning.json")
         if pj is not None:
             t = pj["totals"]
@@ -240,7 +259,7 @@ def verdict(out: Path, cfg: dict) -> dict:
                 "iterations_max": t["iterations_max"],
                 "instrument_seconds": t["instrument_seconds"],
             }
-    for name in ("check-patch", "check-field"):
+    for name in [n for n in ("check-patch", "check-field") if n in planned]:
         c = _json(out / name / "check.json")
         if c is not None:
             v["checks"][name] = {
@@ -251,7 +270,7 @@ def verdict(out: Path, cfg: dict) -> dict:
                 "min_clearance_mm": c["min_clearance_mm"]["all_pairs"].get("min"),
             }
     loss = _json(out / "losses" / "losses.json")
-    if loss is not None:
+    if loss is not None and loss["summary"]["overall"].get("fibres"):
         o = loss["summary"]["overall"]
         v["losses"] = {
             "fibres": o["fibres"],
@@ -266,11 +285,15 @@ def verdict(out: Path, cfg: dict) -> dict:
     return v
 
 
+def _pct(x) -> str:
+    return "-" if x is None else f"{x:.2f}"
+
+
 def format_verdict(v: dict) -> str:
-    fib = ", ".join(f"{k} {p:.2f}%" for k, p in v["fibre_yield_pct"].items())
+    fib = ", ".join(f"{k} {_pct(p)}%" for k, p in v["fibre_yield_pct"].items())
     lines = [
-        f"yield: {v['target_yield_pct']:.2f}% of the wanted observations (upper bound "
-        f"{v['upper_bound_pct']:.2f}%"
+        f"yield: {_pct(v['target_yield_pct'])}% of the wanted observations (upper bound "
+        f"{_pct(v['upper_bound_pct'])}%"
         + (
             f", exact optimum {v['exact_optimum_pct']:.2f}%"
             if v["exact_optimum_pct"] is not None

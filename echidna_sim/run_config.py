@@ -1,4 +1,4 @@
-"""The configuration of ``echidna-sim run``: a TOML file of six sections, every key checked.
+"""The configuration of ``echidna-sim run``: a TOML file of seven sections, every key checked.
 
     [catalog]     source = "poisson" | "desi-mock" | "4most-high" | "4most-low" | a catalogue file
     [positioner]  geometry, field_deg, passes, error_fraction, dither, type_layout
@@ -77,7 +77,8 @@ _CHOICES = {
     ("losses", "focus"): ("best", "rms", "home"),
     ("losses", "noise"): ("sky", "background", "source"),
 }
-# (section, key) -> (type, lower, upper, lower inclusive)
+# (section, key) -> (type, lower, upper, lower inclusive); the upper bound is inclusive, except
+# for the fractions in _BELOW_ONE, which must stay below it
 _NUMBERS = {
     ("positioner", "field_deg"): (float, 0.0, 20.0, False),
     ("positioner", "passes"): (int, 1, 100, True),
@@ -98,6 +99,11 @@ _NUMBERS = {
     ("check", "resolution_um"): (float, 0.0, 1e3, False),
     ("check", "path_slack_um"): (float, 0.0, 1e4, True),
     ("report", "trajectories"): (int, 0, 100, True),
+}
+_BELOW_ONE = {
+    ("positioner", "error_fraction"),
+    ("position", "error_fraction"),
+    ("position", "dropout"),
 }
 _BOOLS = {("allocate", "reassign"), ("allocate", "exact"), ("position", "field")}
 _STRINGS = {("catalog", "source"), ("positioner", "geometry"), ("losses", "optics")}
@@ -120,9 +126,17 @@ def _check_value(where: str, section: str, key: str, value):
             raise InputError(f"{name} must be a number, got {value!r}")
         if kind is int and not (isinstance(value, int) or float(value).is_integer()):
             raise InputError(f"{name} must be an integer, got {value!r}")
-        if not math.isfinite(value) or value > hi or value < lo or (value == lo and not lo_in):
+        hi_in = sk not in _BELOW_ONE
+        if (
+            not math.isfinite(value)
+            or value > hi
+            or value < lo
+            or (value == lo and not lo_in)
+            or (value == hi and not hi_in)
+        ):
             lower = f"{'>=' if lo_in else '>'} {lo:g}"
-            raise InputError(f"{name} must be {lower} and <= {hi:g}, got {value!r}")
+            upper = f"{'<=' if hi_in else '<'} {hi:g}"
+            raise InputError(f"{name} must be {lower} and {upper}, got {value!r}")
         return int(value) if kind is int else float(value)
     if not isinstance(value, str) or not value.strip():
         raise InputError(f"{name} must be a non-empty string, got {value!r}")
@@ -163,11 +177,26 @@ def validate_run_config(raw: dict, where: str = "config", base_dir: Path | None 
     geometry = cfg["positioner"]["geometry"]
     if geometry.endswith(".toml") and not Path(geometry).is_absolute() and base_dir is not None:
         cfg["positioner"]["geometry"] = geometry = str((base_dir / geometry).resolve())
-    pos = load_positioner(geometry)
+    try:
+        pos = load_positioner(geometry)
+    except InputError as exc:
+        raise InputError(f"{where}: [positioner] geometry: {exc}") from None
     optics = cfg["losses"]["optics"]
     if optics.endswith(".toml") and not Path(optics).is_absolute() and base_dir is not None:
         cfg["losses"]["optics"] = optics = str((base_dir / optics).resolve())
-    load_optics_preset(optics)
+    try:
+        load_optics_preset(optics)
+    except InputError as exc:
+        raise InputError(f"{where}: [losses] optics: {exc}") from None
+    types = set(pos.type_names)
+    if (source == "desi-mock" and len(types) != 1) or (
+        source.startswith("4most-") and types != {"LR", "HR"}
+    ):
+        need = "one spine type" if source == "desi-mock" else "LR and HR spine types"
+        raise InputError(
+            f"{where}: [catalog] source {source!r} needs a design with {need}; "
+            f"{pos.name} has {', '.join(pos.type_names)}"
+        )
     p = cfg["position"]
     if not p["field"] and p["patch_spines"] == 0:
         raise InputError(
@@ -176,6 +205,18 @@ def validate_run_config(raw: dict, where: str = "config", base_dir: Path | None 
     passes = cfg["positioner"]["passes"] or pos.passes
     if p["pass"] > passes:
         raise InputError(f"{where}: [position] pass {p['pass']} beyond the {passes} passes")
+    if p["patch_spines"]:
+        import numpy as np
+
+        from allocator import build_homes
+
+        field_deg = cfg["positioner"]["field_deg"] or pos.field_deg
+        n = build_homes(pos, field_deg, 1, np.random.default_rng(0)).n_spines
+        if p["patch_spines"] > n:
+            raise InputError(
+                f"{where}: [position] patch_spines {p['patch_spines']}: the field has only "
+                f"{n} spines"
+            )
     return cfg
 
 

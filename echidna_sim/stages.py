@@ -1,5 +1,5 @@
 """Resumable stages: a stage is skipped when its outputs exist and its inputs and parameters hash
-the same.
+the same (``stage.json`` lists the outputs; a missing one re-runs the stage).
 
 Each stage writes one folder ``OUT/<name>/`` (atomically: the stage's writer builds it aside and
 renames it into place) and then ``OUT/<name>/stage.json``, its record: the hash, the parameters,
@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 
+from allocator.errors import InputError
+
 __all__ = ["StageRecord", "StageRunner", "digest", "file_digest", "write_text_atomic"]
 
 RECORD = "stage.json"
@@ -29,17 +31,31 @@ RECORD = "stage.json"
 
 @functools.cache
 def _version() -> str:
-    """The package version and a digest of its source (both packages), so that a stage made by
-    other code is never taken for up to date."""
+    """The package version and a digest of its source (both packages, the positioner presets and
+    the ``models/`` folder), so that a stage made by other code or data is never taken for up to
+    date."""
     try:
         version = metadata.version("echidna-sim")
     except metadata.PackageNotFoundError:  # running from a source tree
         version = "source"
     h = hashlib.sha256()
     root = Path(__file__).resolve().parent.parent
-    for package in ("allocator", "echidna_sim"):
-        for path in sorted((root / package).rglob("*.py")):
-            h.update(path.relative_to(root).as_posix().encode())
+    trees = [(root, "allocator", "*.py"), (root, "echidna_sim", "*.py")]
+    trees.append((root, "allocator", "*.toml"))  # the positioner presets
+    try:
+        from .spine_model import models_dir
+
+        models = models_dir()
+    except InputError:  # no models folder: the stages that need it will say so
+        models = None
+    if models is not None:
+        trees += [(models.parent, models.name, "*")]  # spine and optics presets, fast-model fits
+    for base, top, pattern in trees:
+        for path in sorted((base / top).rglob(pattern)):
+            rel = path.relative_to(base).parts
+            if rel[1:2] == ("run",) or "__pycache__" in rel or not path.is_file():
+                continue  # run configurations are the stages' parameters, hashed already
+            h.update("/".join(rel).encode())
             h.update(path.read_bytes())
     return f"{version}+{h.hexdigest()[:16]}"
 
@@ -98,16 +114,20 @@ class StageRunner:
                 old = json.loads(rec_path.read_text())
             except (OSError, json.JSONDecodeError):
                 old = {}
-            if old.get("hash") == h:
+            outputs = old.get("outputs") or []
+            intact = bool(outputs) and all((folder / f).is_file() for f in outputs)
+            if old.get("hash") == h and intact:
                 rec = StageRecord(name, h, folder, True, float(old.get("seconds", 0.0)))
                 return self._done(rec)
             rec_path.unlink()
         t0 = time.perf_counter()
         write(folder)
         seconds = time.perf_counter() - t0
+        outputs = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name != RECORD)
         record = {
             "stage": name,
             "hash": h,
+            "outputs": outputs,
             "parameters": parameters,
             "inputs": inputs,
             "seconds": seconds,

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import csv
+import fcntl
 import io
 import itertools
 import json
@@ -74,9 +75,14 @@ def load_study(path: str | Path) -> dict:
     """Read and check a study: every point's configuration is validated here, up front."""
     path = Path(path)
     raw = read_toml(path, "study")
-    for table in raw:
+    for table, body in raw.items():
         if table not in ("study", "base", "grid"):
             raise InputError(f"{path}: unknown table [{table}] (known: study, base, grid)")
+        if not isinstance(body, dict):
+            raise InputError(f"{path}: {table} must be a table [{table}]")
+    for section, body in raw.get("base", {}).items():
+        if not isinstance(body, dict):
+            raise InputError(f"{path}: base.{section} must be a table [base.{section}]")
     study = dict(STUDY_KEYS)
     for key, value in raw.get("study", {}).items():
         if key not in STUDY_KEYS:
@@ -97,6 +103,9 @@ def load_study(path: str | Path) -> dict:
         targets = _grid_key(str(path), key)
         if not isinstance(values, list) or not values:
             raise InputError(f"{path}: [grid] {key} must be a non-empty list of values")
+        for v in values:
+            if not isinstance(v, str | int | float):  # bool is an int; no dates, tables, lists
+                raise InputError(f"{path}: [grid] {key}: {v!r} is not a string, number or boolean")
         if len({json.dumps(v, sort_keys=True) for v in values}) != len(values):
             raise InputError(f"{path}: [grid] {key} repeats a value")
         axes.append((key, targets, values))
@@ -110,7 +119,10 @@ def load_study(path: str | Path) -> dict:
                 rawp.setdefault(section, {})[name] = value
         where = f"{path}: point {json.dumps(label, sort_keys=True)}"
         cfg = validate_run_config(rawp, where, path.resolve().parent)
-        points.append({"id": digest(cfg)[:12], "grid": label, "config": cfg})
+        pid = digest(cfg)[:12]
+        if any(q["id"] == pid for q in points):
+            raise InputError(f"{where} is the same configuration as an earlier point")
+        points.append({"id": pid, "grid": label, "config": cfg})
     return {"path": str(path.resolve()), "study": study, "axes": [k for k, _, _ in axes],
             "points": points, "text": path.read_text()}  # fmt: skip
 
@@ -159,10 +171,11 @@ class ResultsTable:
     def __init__(self, path: Path, axes: list[str]):
         self.path = path
         self.columns = ["POINT", *axes, *RESULT_COLUMNS]
-        if not path.is_file() or path.stat().st_size == 0:
-            self._append(self.columns, create=True)
-        else:
+        if path.is_file():
             self._repair()
+        if not path.is_file() or path.stat().st_size == 0:
+            self._write_header()
+        else:
             with open(path, newline="") as fh:
                 header = next(csv.reader(fh), None)
             if header != self.columns:
@@ -184,12 +197,20 @@ class ResultsTable:
         with open(self.path, newline="") as fh:
             return {row["POINT"] for row in csv.DictReader(fh) if row.get("POINT")}
 
-    def _append(self, values: list, create: bool = False) -> None:
+    @staticmethod
+    def _line(values: list) -> bytes:
         buf = io.StringIO()
         csv.writer(buf, lineterminator="\n").writerow(values)
-        line = buf.getvalue().encode()
-        flags = os.O_WRONLY | os.O_APPEND | (os.O_CREAT | os.O_EXCL if create else 0)
-        fd = os.open(self.path, flags, 0o644)
+        return buf.getvalue().encode()
+
+    def _write_header(self) -> None:
+        tmp = self.path.with_name(f".{self.path.name}.new")
+        tmp.write_bytes(self._line(self.columns))
+        os.replace(tmp, self.path)
+
+    def _append(self, values: list) -> None:
+        line = self._line(values)
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
         try:
             if os.write(fd, line) != len(line):
                 raise OSError(f"{self.path}: short write")
@@ -227,21 +248,22 @@ def run_sweep(
     from tqdm import tqdm
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "points").mkdir(exist_ok=True)
-    table = ResultsTable(out / "results.csv", study["axes"])
-    (out / "study.toml").write_text(study["text"])
-    done = table.done()
+    results = out / "results.csv"
+    done = ResultsTable(results, study["axes"]).done() if results.is_file() else set()
     todo = [p for p in study["points"] if p["id"] not in done]
     counts = {"points": len(study["points"]), "already_done": len(study["points"]) - len(todo),
               "ran": 0, "failed": 0}  # fmt: skip
     if log:
-        log(f"{counts['points']} points, {counts['already_done']} already in {table.path}")
+        log(f"{counts['points']} points, {counts['already_done']} already in {results}")
     if not todo:
         return counts
     cluster = None
     if scheduler:
-        client = Client(scheduler, timeout="30s")
+        try:
+            client = Client(scheduler, timeout="30s")
+        except (ValueError, OSError, TimeoutError) as exc:
+            msg = f"--scheduler {scheduler}: cannot connect ({type(exc).__name__}: {exc})"
+            raise InputError(msg.splitlines()[0]) from None
     else:
         import logging
 
@@ -250,7 +272,20 @@ def run_sweep(
                                dashboard_address=None, silence_logs=logging.ERROR)  # fmt: skip
         client = Client(cluster)
     report = bool(study["study"]["report"])
+    lock = None
     try:
+        out.mkdir(parents=True, exist_ok=True)
+        lock = open(out / ".sweep.lock", "w")  # held for the whole sweep
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InputError(f"--out {out}: another sweep is running there") from None
+        (out / "points").mkdir(exist_ok=True)
+        table = ResultsTable(out / "results.csv", study["axes"])
+        (out / "study.toml").write_text(study["text"])
+        done = table.done()
+        todo = [p for p in todo if p["id"] not in done]
+        counts["already_done"] = counts["points"] - len(todo)
         futures = {}
         for p in todo:
             fut = client.submit(run_point, p["config"], str(out / "points" / p["id"]), report,
@@ -278,4 +313,6 @@ def run_sweep(
         client.close()
         if cluster is not None:
             cluster.close()
+        if lock is not None:
+            lock.close()
     return counts

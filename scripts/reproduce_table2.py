@@ -110,6 +110,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--types",
         nargs="+",
+        choices=("LR", "HR"),
         help="keep only the targets of these spine types (e.g. HR: what the other type costs)",
     )
     ap.add_argument("--hr-priority", type=float, help="override the HR samples' PRIORITY")

@@ -162,6 +162,11 @@ def test_existing_scheduler(tmp_path):
         ('[study]\nnmae = "x"\n[grid]\nseed = [1]\n', "[study] unknown key 'nmae'"),
         ("[bsae.allocate]\nseed = 1\n[grid]\nseed = [1]\n", "unknown table [bsae]"),
         ("[base.allocate]\nsed = 1\n[grid]\nseed = [1]\n", "[allocate] unknown key 'sed'"),
+        ("grid = 5\n", "grid must be a table"),
+        ("base = 5\n[grid]\nseed = [1]\n", "base must be a table"),
+        ("[base]\nposition = 5\n[grid]\nseed = [1]\n", "base.position must be a table"),
+        ("[grid]\nseed = [1979-05-27]\n", "is not a string, number or boolean"),
+        ("[grid]\nseed = [1, 1.0]\n", "the same configuration as an earlier point"),
     ],
 )
 def test_bad_study_one_line_exit_2_nothing_written(tmp_path, capsys, text, message):
@@ -173,3 +178,31 @@ def test_bad_study_one_line_exit_2_nothing_written(tmp_path, capsys, text, messa
     assert len(err.splitlines()) == 1 and err.startswith("echidna-sim: error:")
     assert message in err
     assert not out.exists()
+
+
+def test_bad_scheduler_address_one_line_nothing_written(tmp_path, capsys):
+    study = tmp_path / "study.toml"
+    study.write_text("[grid]\nseed = [1]\n")
+    out = tmp_path / "out"
+    bad = "tcp://localhost:notaport"
+    assert main(["sweep", str(study), "--scheduler", bad, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"--scheduler {bad}" in err
+    assert not out.exists()
+
+
+def test_results_table_recovers_an_empty_or_torn_file(tmp_path):
+    from allocator import InputError
+    from echidna_sim.sweep import ResultsTable
+
+    path = tmp_path / "results.csv"
+    path.write_bytes(b"")
+    t = ResultsTable(path, ["seed"])
+    assert t.done() == set()
+    t.append({"id": "abc", "grid": {"seed": 1}}, {"TARGET_YIELD_PCT": 99.0})
+    with open(path, "ab") as fh:
+        fh.write(b"def,2,98.")  # a crash inside write: no newline
+    assert ResultsTable(path, ["seed"]).done() == {"abc"}
+    assert path.read_bytes().endswith(b"\n")
+    with pytest.raises(InputError, match="different study"):
+        ResultsTable(path, ["catalog.source"])
