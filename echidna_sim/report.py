@@ -8,6 +8,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from pathlib import Path
 
 from allocator.outputs import atomic_dir, package_versions
@@ -24,6 +25,9 @@ th{background:#eee}td.n{text-align:right;font-variant-numeric:tabular-nums}
 pre{background:#f6f6f6;padding:0.6em;overflow-x:auto;font-size:85%}
 .bad{color:#b00;font-weight:bold}.good{color:#070;font-weight:bold}img{max-width:100%}
 """
+
+
+_NUMBER = re.compile(r"[-+]?\d+(\.\d*)?([eE][-+]?\d+)?")
 
 
 def _esc(x) -> str:
@@ -43,7 +47,8 @@ def _table(head: list[str], rows: list[list]) -> str:
     for r in rows:
         cells = []
         for v in r:
-            cls = ' class="n"' if isinstance(v, int | float) or v is None else ""
+            numeric = isinstance(v, int | float) or v is None or _NUMBER.fullmatch(str(v))
+            cls = ' class="n"' if numeric else ""
             cells.append(f"<td{cls}>{_esc(_num(v))}</td>")
         out.append("<tr>" + "".join(cells) + "</tr>")
     return "\n".join(out) + "</table>"
@@ -119,44 +124,46 @@ def _check_rows(checks: dict) -> list[list]:
 
 
 def _losses_section(losses: Path) -> str:
-    from astropy.table import Table
-
-    t = Table.read(losses / "losses_summary.ecsv")
-    cols = [
-        ("GROUP", "group"),
-        ("KIND", "kind"),
-        ("FIBRES", "fibres"),
-        ("TILT_RMS", "rms tilt t"),
-        ("TILT_DEG_RMS", "rms tilt deg"),
-        ("RMS_DEFOCUS_UM", "rms defocus um"),
-        ("MEAN_FRD_THROUGHPUT", "FRD T"),
-        ("MEAN_DEFOCUS_THROUGHPUT", "defocus T"),
-        ("MEAN_SN_LOSS", "S/N loss %"),
-        ("MEAN_SPEED_LOSS", "speed loss %"),
-        ("CUBIC_K_FIT", "k fit"),
-    ]
-    cols = [(c, h) for c, h in cols if c in t.colnames]
-    rows = []
-    for r in t:
-        row = []
-        for c, _ in cols:
-            v = r[c]
-            if c in ("GROUP", "KIND"):
-                row.append(str(v))
-            elif c == "FIBRES":
-                row.append(int(v))
-            elif c in ("MEAN_SN_LOSS", "MEAN_SPEED_LOSS"):
-                row.append(100.0 * float(v))
-            else:
-                row.append(float(v))
-        rows.append(row)
+    """The loss table by group, from ``losses.json`` (the same numbers as
+    ``losses_summary.ecsv``, with the relative throughput)."""
     rep = _json(losses / "losses.json")
-    p = rep["parameters"]
+    s, ref, p = rep["summary"], rep["reference"], rep["parameters"]
+    groups = [("ALL", "overall", s["overall"])]
+    groups += [(k, "class", g) for k, g in s["class"].items()]
+    groups += [(k, "spine type", g) for k, g in s["spine_type"].items()]
+    cols = [
+        ("fibres", "fibres", None),
+        ("tilt_rms", "rms tilt t", ".3f"),
+        ("tilt_deg_mean", "mean tilt deg", ".3f"),
+        ("rms_defocus_um", "rms defocus um", ".1f"),
+        ("mean_frd_throughput", "FRD throughput", ".4f"),
+        ("mean_defocus_throughput", "aperture throughput", ".4f"),
+        ("mean_relative_throughput", "relative to untilted", ".4f"),
+        ("mean_sn_loss", "S/N loss %", "pct"),
+        ("mean_speed_loss", "speed loss %", "pct"),
+    ]
+    rows = []
+    for name, kind, g in groups:
+        row = [name, kind]
+        for key, _, fmt in cols:
+            v = g.get(key)
+            if v is None or fmt is None:
+                row.append(v)
+            elif fmt == "pct":
+                row.append(f"{100.0 * v:.3f}")
+            else:
+                row.append(format(v, fmt))
+        k = g.get("cubic_fit", {}).get("k_fit")
+        row.append(None if k is None else f"{k:.2f}")
+        rows.append(row)
     note = (
         f"<p>optics {_esc(p['optics']['name'])}, focus {_esc(p['focus_mode'])}, noise regime "
-        f"{_esc(p['noise_regime'])}; throughputs relative to an untilted fibre.</p>"
+        f"{_esc(p['noise_regime'])}. FRD and aperture throughputs are absolute; an untilted fibre "
+        f"in focus on its target has {ref['frd_throughput_untilted']:.4f} and "
+        f"{ref['aperture_throughput_in_focus']:.4f}, and the losses are relative to it.</p>"
     )
-    return note + _table([h for _, h in cols], rows)
+    head = ["group", "kind"] + [h for _, h, _ in cols] + ["k fit"]
+    return note + _table(head, rows)
 
 
 def build_report(out: Path, cfg: dict, config_text: str) -> str:
