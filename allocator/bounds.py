@@ -46,6 +46,15 @@ def max_flow_bound(cands: Candidates, numobs: np.ndarray, allowed: np.ndarray | 
     return int(maximum_flow(graph, src, sink).flow_value)
 
 
+def group_max_flow_bound(
+    cands: Candidates, numobs: np.ndarray, member: np.ndarray, allowed: np.ndarray | None = None
+) -> int:
+    """The most observations the targets with ``member`` could get alone, with every fibre that
+    reaches them and conflicts ignored: an upper bound for that group (class, spine type)."""
+    sel = member[cands.target] if allowed is None else allowed & member[cands.target]
+    return max_flow_bound(cands, np.where(member, numobs, 0), sel)
+
+
 def constraint_matrix(cands: Candidates, conf: Conflicts, numobs: np.ndarray):
     """(A, upper, x_upper): A x <= upper with 0 <= x <= x_upper describes every allocation."""
     n = cands.n

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .anneal import AnnealResult, AnnealSettings, anneal, make_problem
-from .bounds import exact_optimum, lp_bound, max_flow_bound
+from .bounds import exact_optimum, group_max_flow_bound, lp_bound, max_flow_bound
 from .candidates import Candidates, build_candidates
 from .catalog import Catalog, poisson_catalog, read_catalog
 from .conflicts import Conflicts, build_conflicts
@@ -224,8 +224,7 @@ def _bounds(cfg, cands, conf, cat, yields, type_names) -> dict:
         for g in names:
             member = labels == g if labels is not None else cat.target_type == g
             want = int(cat.numobs[member].sum())
-            numobs = np.where(member, cat.numobs, 0)
-            obs = max_flow_bound(cands, numobs, allowed & member[cands.target])
+            obs = group_max_flow_bound(cands, cat.numobs, member, allowed)
             name = str(g) if labels is not None else type_names[g]
             groups[name] = {
                 "max_flow_observations": obs,

@@ -22,7 +22,7 @@ import numpy as np
 from _common import draw_map
 
 from allocator import AnnealSettings, MeritModel, build_homes, load_positioner
-from allocator.bounds import max_flow_bound
+from allocator.bounds import group_max_flow_bound
 from allocator.candidates import build_candidates
 from allocator.mock_catalogs import GRADIENT_EFOLD_DEG, fourmost_mock
 from allocator.strategy import run_survey
@@ -83,15 +83,13 @@ def type_bounds(pos, homes, mock, tilt_weight) -> dict:
     what the lattice alone allows."""
     cat = mock.catalog
     cands = build_candidates(pos, homes, cat, MeritModel(tilt_weight=tilt_weight))
-    ttype = cat.target_type[cands.target]
     out = {}
     for t, name in enumerate(pos.type_names):
-        want = int(mock.desired[cat.target_type == t].sum())
-        if not want:
-            continue
-        numobs = np.where(cat.target_type == t, mock.desired, 0).astype(np.int64)
-        flow = max_flow_bound(cands, numobs, ttype == t)
-        out[f"{name} bound"] = 100.0 * flow / want if want else float("nan")
+        member = cat.target_type == t
+        want = int(mock.desired[member].sum())
+        if want:
+            flow = group_max_flow_bound(cands, mock.desired.astype(np.int64), member)
+            out[f"{name} bound"] = 100.0 * flow / want
     return out
 
 
