@@ -71,8 +71,9 @@ def run_sweep_command(args) -> int:
     with open(out / "results.csv", newline="") as fh:
         rows = {r["POINT"]: r for r in csv.DictReader(fh)}
     axes = study["axes"]
+    width = {a: 2 + max(len(a), *(len(str(p["grid"][a])) for p in study["points"])) for a in axes}
     print(
-        f"{'point':<13}" + "".join(f"{a[-22:]:>24}" for a in axes)
+        f"{'point':<13}" + "".join(f"{a:>{width[a]}}" for a in axes)
         + f"{'yield %':>9}{'collisions':>11}{'missed':>7}{'S/N loss %':>11}"
     )  # fmt: skip
     for p in study["points"]:
@@ -83,7 +84,7 @@ def run_sweep_command(args) -> int:
         missed = r["MISSED_FIELD"] or r["MISSED_PATCH"]
         sn = f"{float(r['SN_LOSS_PCT']):.2f}" if r["SN_LOSS_PCT"] else "-"
         print(
-            f"{p['id']:<13}" + "".join(f"{str(p['grid'][a])[-22:]:>24}" for a in axes)
+            f"{p['id']:<13}" + "".join(f"{str(p['grid'][a]):>{width[a]}}" for a in axes)
             + f"{float(r['TARGET_YIELD_PCT']):>9.2f}{coll:>11}{missed:>7}{sn:>11}"
         )  # fmt: skip
     print(
