@@ -22,10 +22,12 @@ import tomllib
 from pathlib import Path
 
 from allocator.errors import InputError
+from allocator.pipeline import MOCK_CATALOGS
 
 __all__ = ["DEFAULTS", "load_run_config", "validate_run_config", "read_toml", "MOCK_SOURCES"]
 
-MOCK_SOURCES = ("poisson", "desi-mock", "4most-high", "4most-low")
+# the built-in catalogues: Poisson and the allocator's mocks
+MOCK_SOURCES = ("poisson", *MOCK_CATALOGS)
 
 # section -> key -> default (None: the preset's or the tool's own default)
 DEFAULTS: dict[str, dict] = {

@@ -36,7 +36,7 @@ from allocator.errors import InputError
 from .run_config import DEFAULTS, read_toml, validate_run_config
 from .stages import digest
 
-__all__ = ["load_study", "study_points", "run_point", "run_sweep", "RESULT_COLUMNS"]
+__all__ = ["load_study", "run_point", "run_sweep", "RESULT_COLUMNS"]
 
 STUDY_KEYS = {"name": "study", "report": False, "workers": 2}
 RESULT_COLUMNS = (
@@ -125,10 +125,6 @@ def load_study(path: str | Path) -> dict:
         points.append({"id": pid, "grid": label, "config": cfg})
     return {"path": str(path.resolve()), "study": study, "axes": [k for k, _, _ in axes],
             "points": points, "text": path.read_text()}  # fmt: skip
-
-
-def study_points(study: dict) -> list[dict]:
-    return study["points"]
 
 
 def run_point(cfg: dict, folder: str, report: bool) -> dict:

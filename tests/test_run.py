@@ -152,9 +152,22 @@ def test_ctrl_c_keeps_finished_stages(tmp_path, monkeypatch, capsys):
         ('[positioner]\ngeometry = "no-such-preset"\n', "no-such-preset"),
         ('[losses]\noptics = "hubble"\n', "hubble"),
         ("[positioner\n", "not valid TOML"),
+        ("[positioner]\nerror_fraction = 1.0\n", "error_fraction must be > 0 and < 1"),
+        ("[position]\ndropout = 1.0\n", "dropout must be >= 0 and < 1"),
+        ('[catalog]\nsource = "4most-high"\n', "needs a design with LR and HR spine types"),
+        (
+            '[catalog]\nsource = "desi-mock"\n[positioner]\ngeometry = "4most-echidna"\n',
+            "needs a design with one spine type",
+        ),  # fmt: skip
+        (
+            "[positioner]\nfield_deg = 0.2\n[position]\npatch_spines = 5000\n",
+            "patch_spines 5000: the field has only",
+        ),  # fmt: skip
+        ('[positioner]\ngeometry = "nope"\n', "[positioner] geometry:"),
     ],
 )
 def test_bad_config_one_line_exit_2_nothing_written(tmp_path, capsys, text, message):
+    """Every bad configuration is caught before any stage runs."""
     config = tmp_path / "bad.toml"
     config.write_text(text)
     out = tmp_path / "out"
@@ -201,33 +214,6 @@ def test_real_ctrl_c_mid_stage(tmp_path):
                            env=os.environ, timeout=600)  # fmt: skip
     assert rerun.returncode == 0, rerun.stderr
     assert "stage allocation: up to date, skipped" in rerun.stdout
-
-
-@pytest.mark.parametrize(
-    "text, message",
-    [
-        ("[positioner]\nerror_fraction = 1.0\n", "error_fraction must be > 0 and < 1"),
-        ("[position]\ndropout = 1.0\n", "dropout must be >= 0 and < 1"),
-        ('[catalog]\nsource = "4most-high"\n', "needs a design with LR and HR spine types"),
-        (
-            '[catalog]\nsource = "desi-mock"\n[positioner]\ngeometry = "4most-echidna"\n',
-            "needs a design with one spine type",
-        ),  # fmt: skip
-        (
-            "[positioner]\nfield_deg = 0.2\n[position]\npatch_spines = 5000\n",
-            "patch_spines 5000: the field has only",
-        ),  # fmt: skip
-        ('[positioner]\ngeometry = "nope"\n', "[positioner] geometry:"),
-    ],
-)
-def test_bad_config_caught_before_any_stage(tmp_path, capsys, text, message):
-    config = tmp_path / "bad.toml"
-    config.write_text(text)
-    out = tmp_path / "out"
-    assert main(["run", str(config), "--out", str(out)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and message in err
-    assert not out.exists()
 
 
 def test_stale_or_missing_outputs_are_not_trusted(finished, capsys):
