@@ -192,6 +192,7 @@ def summary_dict(run: AllocationRun) -> dict:
         },
         "timings_s": run.timings_s,
         "strategy": run.strategy,
+        "resources_estimated": None if run.resources is None else run.resources.to_dict(),
         "versions": package_versions(),
     }
 

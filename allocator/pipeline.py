@@ -18,9 +18,16 @@ from .errors import InputError
 from .lattice import Homes, build_homes
 from .merit import MeritModel
 from .positioner import EXCLUSION_READINGS, Positioner, load_positioner
+from .resources import MAX_FIELD_DEG, ResourceEstimate, check_memory, estimate_allocation
 from .yields import yield_table
 
-__all__ = ["AllocationConfig", "AllocationRun", "run_allocation", "MOCK_CATALOGS"]
+__all__ = [
+    "AllocationConfig",
+    "AllocationRun",
+    "run_allocation",
+    "estimate_resources",
+    "MOCK_CATALOGS",
+]
 
 # built-in mock catalogues (allocator/mock_catalogs.py) and the passes after which their
 # outcomes are revealed (the paper re-allocates DESI's passes 2-5 after pass 1)
@@ -54,6 +61,12 @@ class AllocationConfig:
             raise InputError(f"--exclusion-reading must be one of {EXCLUSION_READINGS}")
         if not isinstance(self.seed, int | np.integer) or self.seed < 0:
             raise InputError(f"--seed must be a non-negative integer, got {self.seed}")
+        if self.field_deg is not None and not (
+            isinstance(self.field_deg, int | float) and 0 < self.field_deg <= MAX_FIELD_DEG
+        ):
+            raise InputError(
+                f"--field-deg must be > 0 and <= {MAX_FIELD_DEG:g} deg, got {self.field_deg}"
+            )
 
 
 @dataclass
@@ -69,6 +82,7 @@ class AllocationRun:
     bounds: dict
     timings_s: dict
     strategy: list | None = None  # the survey's stages, for mock catalogues with outcomes
+    resources: ResourceEstimate | None = None  # the estimate checked before building
 
     @property
     def chosen(self) -> np.ndarray:
@@ -90,8 +104,39 @@ def resolve_positioner(cfg: AllocationConfig) -> Positioner:
     return dataclasses.replace(pos, **changes) if changes else pos
 
 
-def run_allocation(cfg: AllocationConfig, progress: bool = False) -> AllocationRun:
-    """Run the whole allocation for ``cfg``."""
+def _estimate(cfg: AllocationConfig, pos: Positioner, homes: Homes, n_targets: int):
+    lp = cfg.lp if cfg.lp is not None else cfg.exact or None
+    if lp is None:  # the LP bound is computed on small fields unless asked
+        guess = estimate_allocation(pos.kind, pos.pitch_mm, pos.patrol_radius_mm, homes.n_spines,
+                                    homes.n_passes, n_targets, cfg.anneal.trials_per_sp, False)
+        lp = guess.candidates <= LP_MAX_CANDIDATES
+    return estimate_allocation(
+        pos.kind, pos.pitch_mm, pos.patrol_radius_mm, homes.n_spines, homes.n_passes, n_targets,
+        cfg.anneal.trials_per_sp, bool(lp),
+    )  # fmt: skip
+
+
+def estimate_resources(cfg: AllocationConfig, n_targets: int | None = None) -> ResourceEstimate:
+    """The memory and trials ``cfg`` will take, without building anything large; ``n_targets``
+    (else: a Poisson field's, or the mock's) counts the catalogue."""
+    pos = resolve_positioner(cfg)
+    field_deg = pos.field_deg if cfg.field_deg is None else cfg.field_deg
+    passes = pos.passes if cfg.passes is None else cfg.passes
+    homes = build_homes(pos, field_deg, passes, np.random.default_rng(0), list(cfg.disabled))
+    if n_targets is None:
+        if cfg.catalog in MOCK_CATALOGS:
+            n_targets = make_mock(cfg.catalog, pos, homes, cfg.seed).catalog.n_targets
+        else:  # Poisson: as many targets as enabled fibres
+            n_targets = int(np.count_nonzero(~homes.disabled)) * homes.n_passes
+    return _estimate(cfg, pos, homes, n_targets)
+
+
+def run_allocation(
+    cfg: AllocationConfig, progress: bool = False, max_memory_gb: float | None = None
+) -> AllocationRun:
+    """Run the whole allocation for ``cfg``.  Before the candidates and conflicts are built, their
+    memory is estimated (``allocator.resources``) and checked against ``max_memory_gb`` (default:
+    the memory available), with a one-line ``InputError`` above it."""
     timings = {}
     t = time.perf_counter()
     pos = resolve_positioner(cfg)
@@ -100,11 +145,13 @@ def run_allocation(cfg: AllocationConfig, progress: bool = False) -> AllocationR
     rng = np.random.default_rng(cfg.seed)
     homes = build_homes(pos, field_deg, passes, rng, disabled=list(cfg.disabled))
     if cfg.catalog in MOCK_CATALOGS:
-        return _run_mock(cfg, pos, homes, timings, t)
+        return _run_mock(cfg, pos, homes, timings, t, max_memory_gb)
     cat = (
         poisson_catalog(homes, rng) if cfg.catalog == "poisson" else read_catalog(cfg.catalog, pos)
     )
     timings["catalogue"] = time.perf_counter() - t
+    estimate = _estimate(cfg, pos, homes, cat.n_targets)
+    check_memory(estimate, max_memory_gb)
     t = time.perf_counter()
     cands = build_candidates(pos, homes, cat, cfg.merit)
     timings["candidates"] = time.perf_counter() - t
@@ -125,7 +172,9 @@ def run_allocation(cfg: AllocationConfig, progress: bool = False) -> AllocationR
     t = time.perf_counter()
     bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
     timings["bounds"] = time.perf_counter() - t
-    return AllocationRun(cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings)
+    return AllocationRun(
+        cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, None, estimate
+    )
 
 
 def make_mock(name: str, pos: Positioner, homes: Homes, seed: int):
@@ -142,12 +191,14 @@ def make_mock(name: str, pos: Positioner, homes: Homes, seed: int):
     return fourmost_mock(homes.field_mm, mm_per_deg, name.split("-")[1], seed, pos.type_names)
 
 
-def _run_mock(cfg, pos, homes, timings, t) -> AllocationRun:
+def _run_mock(cfg, pos, homes, timings, t, max_memory_gb) -> AllocationRun:
     """A mock catalogue through the survey strategy (``strategy.run_survey``)."""
     from .strategy import run_survey
 
     mock = make_mock(cfg.catalog, pos, homes, cfg.seed)
     timings["catalogue"] = time.perf_counter() - t
+    estimate = _estimate(cfg, pos, homes, mock.catalog.n_targets)
+    check_memory(estimate, max_memory_gb)
     reveal = tuple(k for k in MOCK_CATALOGS[cfg.catalog] if k < homes.n_passes)
     t = time.perf_counter()
     survey = run_survey(
@@ -173,7 +224,7 @@ def _run_mock(cfg, pos, homes, timings, t) -> AllocationRun:
     bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
     timings["bounds"] = time.perf_counter() - t
     return AllocationRun(
-        cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, survey.stages
+        cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, survey.stages, estimate
     )
 
 

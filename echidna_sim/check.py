@@ -22,13 +22,11 @@ import numpy as np
 from allocator import InputError
 from allocator.outputs import atomic_dir, package_versions
 
+from .artifacts import Positioning, match_positioning, read_allocation, read_positioning
 from .collisions import CheckResult, check_trajectories
 from .shapes import SpineParts
 
 __all__ = ["CheckConfig", "load_positioning", "run_check", "write_check"]
-
-TRAJECTORY_KEYS = ("t", "tip_xyz_mm", "pivot_xyz_mm", "spine", "target_xy_mm", "iteration_end_s")
-LENGTH_TOLERANCE = 1e-3  # relative: every tip must lie at the spine length from its pivot
 
 
 @dataclass(frozen=True)
@@ -40,136 +38,21 @@ class CheckConfig:
     resolution_um: float = 1.0
 
 
-@dataclass
-class Positioning:
-    t: np.ndarray
-    tip: np.ndarray
-    pivot: np.ndarray
-    spine: np.ndarray
-    target: np.ndarray
-    iteration_end_s: np.ndarray
-    report: dict
-    cycles: np.ndarray | None  # [I, N] cycles each spine drove per iteration, when recorded
-
-
-def load_positioning(folder: str | Path) -> Positioning:
-    folder = Path(folder)
-    for name in ("trajectories.npz", "positioning.json"):
-        if not (folder / name).is_file():
-            raise InputError(f"--positioning {folder}: missing {name}")
-    try:
-        report = json.loads((folder / "positioning.json").read_text())
-    except ValueError as exc:
-        raise InputError(f"{folder / 'positioning.json'}: unreadable ({exc})") from None
-    if not isinstance(report, dict) or not isinstance(report.get("spine_geometry"), dict):
-        raise InputError(f"{folder / 'positioning.json'}: no spine_geometry (not a positioning?)")
-    try:
-        SpineParts.from_shape(report["spine_geometry"])
-    except (KeyError, TypeError, ValueError):
-        raise InputError(f"{folder / 'positioning.json'}: malformed spine_geometry") from None
-    if not isinstance(report.get("parameters"), dict):
-        raise InputError(f"{folder / 'positioning.json'}: no parameters table")
-    try:
-        with np.load(folder / "trajectories.npz", allow_pickle=False) as z:
-            missing = [k for k in TRAJECTORY_KEYS if k not in z.files]
-            if missing:
-                raise InputError(f"{folder / 'trajectories.npz'}: missing {', '.join(missing)}")
-            arrays = {k: np.asarray(z[k]) for k in TRAJECTORY_KEYS}
-            cycles = np.asarray(z["cycles"]) if "cycles" in z.files else None
-    except InputError:
-        raise
-    except Exception as exc:  # zip, pickle and format errors: any unreadable file is bad input
-        msg = f"{folder / 'trajectories.npz'}: unreadable ({exc})".splitlines()[0]
-        raise InputError(msg) from None
-    where = folder / "trajectories.npz"
-    t, tip, pivot = arrays["t"], arrays["tip_xyz_mm"], arrays["pivot_xyz_mm"]
-    n = len(pivot)
-    shapes = {
-        "t": (len(t),),
-        "tip_xyz_mm": (len(t), n, 3),
-        "pivot_xyz_mm": (n, 3),
-        "spine": (n,),
-        "target_xy_mm": (n, 2),
-    }
-    for key, shape in shapes.items():
-        if arrays[key].shape != shape:
-            raise InputError(f"{where}: {key} has shape {arrays[key].shape}, expected {shape}")
-    for key in ("t", "tip_xyz_mm", "pivot_xyz_mm", "target_xy_mm", "iteration_end_s"):
-        if not np.issubdtype(arrays[key].dtype, np.floating):
-            raise InputError(f"{where}: {key} must hold floating-point numbers")
-    if not np.issubdtype(arrays["spine"].dtype, np.integer):
-        raise InputError(f"{where}: spine must hold integers")
-    if arrays["iteration_end_s"].ndim != 1 or not np.isfinite(arrays["iteration_end_s"]).all():
-        raise InputError(f"{where}: iteration_end_s must be a finite 1-D array")
-    for key in ("t", "tip_xyz_mm", "pivot_xyz_mm"):
-        if not np.isfinite(arrays[key]).all():
-            raise InputError(f"{where}: {key} holds NaN or infinite values")
-    if len(t) == 0 or n == 0:
-        raise InputError(f"{where}: no samples or no spines to check")
-    if len(t) > 1 and np.any(np.diff(t) < 0):
-        raise InputError(f"{where}: t is not non-decreasing")
-    if np.ptp(pivot[:, 2]) > 1e-9:
-        raise InputError(f"{where}: the pivots must share one height (a flat focal plane)")
-    length = float(report["spine_geometry"]["length_mm"])
-    arm = tip - pivot[None]
-    if np.abs(np.linalg.norm(arm, axis=2) / length - 1).max() > LENGTH_TOLERANCE or np.any(
-        arm[..., 2] <= 0
-    ):
-        raise InputError(
-            f"{where}: tips must lie at the spine length ({length:g} mm) above their pivots"
-        )
-    if cycles is not None and cycles.shape != (len(arrays["iteration_end_s"]), n):
-        cycles = None
-    return Positioning(
-        t, tip, pivot, arrays["spine"].astype(int), arrays["target_xy_mm"],
-        arrays["iteration_end_s"], report, cycles,
-    )  # fmt: skip
+load_positioning = read_positioning  # the name this module's callers have used
 
 
 def _allocation_envelopes(folder: Path, pos: Positioning) -> tuple[dict, int]:
     """The allocation's envelope parameters and the pass, after checking it matches."""
-    from .position import read_allocation
-
-    summary, homes, alloc = read_allocation(folder)
+    alloc = read_allocation(folder)
     try:
-        env = summary["constraints"]["envelopes"]
+        env = alloc.summary["constraints"]["envelopes"]
         float(env["error_fraction"]), float(env["clearance_at_equal_height_mm"])
     except (KeyError, TypeError, ValueError):
         raise InputError(
-            f"{folder / 'summary.json'}: no envelope constraints (error_fraction, clearance)"
+            f"{folder / 'summary.json'}: no envelope constraints (error_fraction, clearance); "
+            "a design without tilting spines has no collision check"
         ) from None
-    p = pos.report.get("parameters", {}).get("pass")
-    if not isinstance(p, int):
-        raise InputError("positioning.json: no pass number")
-    h = homes[homes["PASS"] == p]
-    by_spine = {int(s): k for k, s in enumerate(h["SPINE"])}
-    missing = [int(s) for s in pos.spine if int(s) not in by_spine]
-    if missing:
-        raise InputError(
-            f"the positioning does not match allocation {folder}: spines {missing[:5]} are not "
-            f"in its pass {p}"
-        )
-    rows = [by_spine[int(s)] for s in pos.spine]
-    home = np.stack([np.asarray(h["HOME_X_MM"])[rows], np.asarray(h["HOME_Y_MM"])[rows]], 1)
-    if np.abs(home - pos.pivot[:, :2]).max() > 1e-6:
-        raise InputError(
-            f"the positioning does not match allocation {folder}: its pivots are not the homes "
-            f"of pass {p}"
-        )
-    a = alloc[alloc["PASS"] == p]
-    cols = zip(a["SPINE"], a["X_MM"], a["Y_MM"], strict=True)
-    target = {int(s): (float(x), float(y)) for s, x, y in cols}
-    for k, s in enumerate(pos.spine):
-        want = target.get(int(s))
-        got = pos.target[k]
-        if (want is None) != bool(np.isnan(got).all()) or (
-            want is not None and np.hypot(want[0] - got[0], want[1] - got[1]) > 1e-6
-        ):
-            raise InputError(
-                f"the positioning does not match allocation {folder}: spine {int(s)}'s target "
-                "differs"
-            )
-    return env, p
+    return env, match_positioning(alloc, pos)
 
 
 def _path_slack_mm(cfg: CheckConfig, pos: Positioning) -> float:

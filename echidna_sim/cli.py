@@ -117,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="how the tilt term acts: on the merit a fibre holds only (dwell, default), or also on "
         "the choice of target (greedy)",
     )
+    a.add_argument(
+        "--max-memory-gb",
+        type=float,
+        help="refuse an allocation estimated above this memory, GiB (default: the memory "
+        "available at start)",
+    )
     a.add_argument("--no-progress", action="store_true", help="no progress bar")
     a.add_argument("--out", required=True, help="output folder")
 
@@ -182,6 +188,9 @@ def _allocate(args) -> int:
     from allocator import AllocationConfig, AnnealSettings, MeritModel, run_allocation
     from allocator.outputs import write_allocation
 
+    from .cli_run import check_memory_limit
+
+    limit = check_memory_limit(args.max_memory_gb)
     for name in ("field_deg", "error_fraction", "exact_time_limit_s"):
         value = getattr(args, name)
         if value is not None and not (value == value and value > 0 and value != float("inf")):
@@ -209,7 +218,7 @@ def _allocate(args) -> int:
         error_fraction=args.error_fraction,
         dither=args.dither,
     )
-    run = run_allocation(cfg, progress=not args.no_progress)
+    run = run_allocation(cfg, progress=not args.no_progress, max_memory_gb=limit)
     write_allocation(run, out)
     print(format_yields(run))
     return 0
@@ -314,43 +323,74 @@ def _presets(args) -> int:
     return 0
 
 
+def _dispatch(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    if args.command == "allocate":
+        return _allocate(args)
+    if args.command == "stepsize":
+        return run_stepsize(args)
+    if args.command == "position":
+        return run_position_command(args)
+    if args.command == "check":
+        return run_check_command(args)
+    if args.command == "calibrate":
+        return run_calibrate_command(args)
+    if args.command == "mock":
+        return _mock(args)
+    if args.command == "losses":
+        return run_losses_command(args)
+    if args.command == "optics":
+        return run_optics_command(args)
+    if args.command == "run":
+        return run_run_command(args)
+    if args.command == "sweep":
+        return run_sweep_command(args)
+    return _presets(args)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     try:
-        args = build_parser().parse_args(argv)
-        if args.command == "allocate":
-            return _allocate(args)
-        if args.command == "stepsize":
-            return run_stepsize(args)
-        if args.command == "position":
-            return run_position_command(args)
-        if args.command == "check":
-            return run_check_command(args)
-        if args.command == "calibrate":
-            return run_calibrate_command(args)
-        if args.command == "mock":
-            return _mock(args)
-        if args.command == "losses":
-            return run_losses_command(args)
-        if args.command == "optics":
-            return run_optics_command(args)
-        if args.command == "run":
-            return run_run_command(args)
-        if args.command == "sweep":
-            return run_sweep_command(args)
-        return _presets(args)
+        rc = _dispatch(argv)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handlers below
+        return rc
+    except BrokenPipeError:  # the reader went away (`| head`): not an error of ours
+        _silence_stdout()
+        return 0
     except InputError as exc:
-        print(f"echidna-sim: error: {exc}", file=sys.stderr)
+        print(f"echidna-sim: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except (OSError, UnicodeDecodeError) as exc:
         print(f"echidna-sim: error: {exc}".splitlines()[0], file=sys.stderr)
         return 2
     except SimulationError as exc:
-        print(f"echidna-sim: simulation failed: {exc}", file=sys.stderr)
+        print(f"echidna-sim: simulation failed: {_one_line(exc)}", file=sys.stderr)
         return 3
     except KeyboardInterrupt as exc:
         print(f"echidna-sim: interrupted{'; ' + str(exc) if str(exc) else ''}", file=sys.stderr)
         return 130
+    except MemoryError:
+        print(
+            "echidna-sim: simulation failed: out of memory (lower --max-memory-gb so that the "
+            "estimate refuses such inputs, or use a smaller field)",
+            file=sys.stderr,
+        )
+        return 3
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush does not complain."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # pragma: no cover - no real stdout
+        pass
 
 
 if __name__ == "__main__":

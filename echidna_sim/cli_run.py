@@ -4,7 +4,7 @@ and report) and ``sweep`` (a study: a grid of configurations on Dask)."""
 from __future__ import annotations
 
 import json
-import shutil
+import math
 import sys
 
 from allocator import InputError
@@ -20,28 +20,41 @@ def add_run_parser(sub) -> None:
     r.add_argument("--out", required=True, help="output folder (an earlier run's is resumed)")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     r.add_argument("--json", action="store_true", help="print the verdict as JSON")
+    r.add_argument(
+        "--max-memory-gb",
+        type=float,
+        help="refuse an allocation estimated above this memory, GiB (default: the config's "
+        "[allocate] max_memory_gb, else the memory available at start)",
+    )
+
+
+def check_memory_limit(value: float | None) -> float | None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise InputError(f"--max-memory-gb must be a positive number, got {value}")
+    return value
 
 
 def run_run_command(args) -> int:
     from pathlib import Path
 
-    from .cli import check_out_dir
-    from .run import format_verdict, run_pipeline
+    from .run import format_verdict, preflight, run_pipeline
     from .run_config import load_run_config
+    from .run_folder import RunFolder
 
+    limit = check_memory_limit(args.max_memory_gb)
     cfg = load_run_config(args.config)
-    out = check_out_dir(args.out, marker="run.json")
     text = Path(args.config).read_text()
-    new = not out.exists()
+    plan = preflight(cfg, limit)  # the catalogue, the design, the memory: before any folder
+    log = (lambda line: print(line, file=sys.stderr)) if args.json else print
+    folder = RunFolder(args.out)
     try:
-        log = (lambda line: print(line, file=sys.stderr)) if args.json else print
-        v = run_pipeline(cfg, out, progress=not args.no_progress, config_text=text, log=log)
+        with folder as out:
+            v = run_pipeline(cfg, out, progress=not args.no_progress, config_text=text,
+                             log=log, plan=plan, max_memory_gb=limit)  # fmt: skip
     except KeyboardInterrupt:
-        raise KeyboardInterrupt(f"finished stages are kept in {out}; rerun to resume") from None
-    except InputError:
-        if new:  # bad input found only by a stage (a catalogue's contents): leave nothing
-            shutil.rmtree(out, ignore_errors=True)
-        raise
+        raise KeyboardInterrupt(
+            f"finished stages are kept in {folder.path}; rerun to resume"
+        ) from None
     print(json.dumps(v, indent=2) if args.json else format_verdict(v))
     return 0 if v["collision_free"] else 1
 

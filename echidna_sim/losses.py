@@ -23,7 +23,7 @@ from allocator.outputs import atomic_dir, package_versions
 
 from .optics import OpticsModel, sn_factor
 from .optics_preset import FOCUS_MODES, NOISE_REGIMES, load_optics_preset
-from .position import read_allocation
+from .artifacts import AllocationFolder, match_positioning, read_allocation, read_positioning
 from .tilt_stats import CUBIC, cubic_fit, tilt_summary
 
 __all__ = ["LossesConfig", "run_losses", "write_losses", "summarise"]
@@ -44,45 +44,24 @@ class LossesConfig:
             raise InputError(f"--noise must be one of {NOISE_REGIMES}, got {self.noise!r}")
 
 
-def _read_classes(folder: Path, targetid: np.ndarray) -> np.ndarray:
-    from astropy.table import Table
-
-    path = folder / "targets.fits"
-    if not path.is_file():
-        raise InputError(f"--allocation {folder}: missing targets.fits (not an allocation folder?)")
-    try:
-        t = Table.read(path, format="fits")
-    except Exception as exc:  # astropy raises many types for a file that is not FITS
-        raise InputError(f"{path}: unreadable FITS table ({exc})".splitlines()[0]) from None
-    for col in ("TARGETID", "CLASS"):
-        if col not in t.colnames:
-            raise InputError(f"{path}: missing column {col}")
+def _classes(alloc: AllocationFolder, targetid: np.ndarray) -> np.ndarray:
+    """The CLASS of each allocated TARGETID (the reader checked they are all in targets.fits)."""
+    t = alloc.targets
     ids = np.asarray(t["TARGETID"], np.int64)
     cls = np.asarray(t["CLASS"]).astype(str)
     if targetid.size == 0:
         return np.zeros(0, dtype=cls.dtype if cls.size else "<U1")
     order = np.argsort(ids)
-    pos = np.searchsorted(ids[order], targetid)
-    pos = np.clip(pos, 0, max(ids.size - 1, 0))
-    if ids.size == 0 or np.any(ids[order][pos] != targetid):
-        raise InputError(f"{path}: some allocated TARGETIDs are not in the targets table")
-    return cls[order][pos]
+    return cls[order][np.searchsorted(ids[order], targetid)]
 
 
-def _positioned(folder: str, alloc_pass, alloc_spine, alloc_tid, length_mm: float):
+def _positioned(folder: str, alloc: AllocationFolder, alloc_pass, alloc_spine, alloc_tid,
+                length_mm: float):  # fmt: skip
     """Final tips of a positioning folder matched to allocation rows: (mask, arm, offset, pass)."""
-    from .check import load_positioning
-
-    pos = load_positioning(folder)
+    pos = read_positioning(folder)
+    p = match_positioning(alloc, pos)
     where = f"--positioning {folder}: positioning.json"
-    p = pos.report["parameters"].get("pass")
-    if isinstance(p, bool) or not isinstance(p, int):
-        raise InputError(f"{where} has no pass number")
-    spines = pos.report.get("spines")
-    if not isinstance(spines, list) or not all(isinstance(x, dict) for x in spines):
-        raise InputError(f"{where} has no list of spines")
-    if len(spines) != len(pos.spine):
-        raise InputError(f"{where} and trajectories.npz disagree on the number of spines")
+    spines = pos.report["spines"]
     geometry_mm = pos.report["spine_geometry"].get("length_mm")
     if not isinstance(geometry_mm, int | float) or abs(geometry_mm - length_mm) > 1e-6:
         raise InputError(
@@ -94,11 +73,11 @@ def _positioned(folder: str, alloc_pass, alloc_spine, alloc_tid, length_mm: floa
     offset = np.zeros(alloc_pass.size)
     index = {(int(alloc_pass[i]), int(alloc_spine[i])): i for i in range(alloc_pass.size)}
     for k, s in enumerate(pos.spine):
-        if spines[k].get("role") != "allocated":
+        if pos.role[k] != "allocated":
             continue
         tid = spines[k].get("targetid")
         i = index.get((p, int(s)))
-        if isinstance(tid, bool) or not isinstance(tid, int) or i is None or tid != alloc_tid[i]:
+        if i is None or tid != alloc_tid[i]:
             raise InputError(
                 f"--positioning {folder}: spine {int(s)} of pass {p} is not allocated to "
                 f"target {tid!r} in this allocation"
@@ -132,10 +111,8 @@ def run_losses(cfg: LossesConfig) -> dict:
     from astropy.table import Table
 
     folder = Path(cfg.allocation)
-    summary, _homes, alloc = read_allocation(folder)
-    for col in ("TILT", "SPINE_TYPE"):
-        if col not in alloc.colnames:
-            raise InputError(f"{folder / 'allocation.fits'}: missing column {col}")
+    allocation = read_allocation(folder)
+    summary, alloc = allocation.summary, allocation.allocation
     length_mm, patrol_mm = _geometry(folder, summary["positioner"])
     preset = load_optics_preset(cfg.optics)
     preset = dataclasses.replace(
@@ -146,20 +123,20 @@ def run_losses(cfg: LossesConfig) -> dict:
         regime=cfg.noise or preset.regime,
     )
     model = OpticsModel(preset)
-    tilt = np.asarray(alloc["TILT"], float)
-    if np.any(~np.isfinite(tilt)) or np.any(tilt < 0) or np.any(tilt > 1 + 1e-9):
-        raise InputError(f"{folder / 'allocation.fits'}: TILT must lie in [0, 1]")
+    tilt = np.asarray(alloc["TILT"], float)  # the reader checked it lies in [0, 1]
     ppass = np.asarray(alloc["PASS"], int)
     spine = np.asarray(alloc["SPINE"], int)
     tid = np.asarray(alloc["TARGETID"], np.int64)
-    cls = _read_classes(folder, tid)
+    cls = _classes(allocation, tid)
     theta = model.tilt_rad(np.minimum(tilt, 1.0))
     drop = model.drop_um(theta)
     offset = np.zeros(tilt.size)
     source = np.full(tilt.size, "allocation", dtype="<U11")
     pos_pass = None
     if cfg.positioning is not None:
-        mask, arms, off, pos_pass = _positioned(cfg.positioning, ppass, spine, tid, length_mm)
+        mask, arms, off, pos_pass = _positioned(
+            cfg.positioning, allocation, ppass, spine, tid, length_mm
+        )
         norm = np.linalg.norm(arms[mask], axis=1)
         theta[mask] = np.arccos(np.clip(arms[mask, 2] / norm, -1.0, 1.0))
         drop[mask] = 1e3 * (norm - arms[mask, 2])  # the real drop of the tip below its home

@@ -18,6 +18,7 @@ import numpy as np
 from allocator import InputError
 from allocator.outputs import atomic_dir, package_versions
 
+from .artifacts import read_allocation
 from .golf import GolfResult, GolfSettings, run_golf
 from .nonideal import FAULTS, sample_spine_params
 from .spine_model import SpinePreset, load_spine_preset, spine_shape
@@ -25,13 +26,12 @@ from .spine_model import SpinePreset, load_spine_preset, spine_shape
 __all__ = [
     "PositionConfig",
     "PassSelection",
-    "read_allocation",
+    "spine_preset_for",
     "load_pass",
     "run_position",
     "write_position",
 ]
 
-REQUIRED_FILES = ("summary.json", "homes.fits", "allocation.fits")
 BACKENDS = ("mujoco", "fast")
 
 
@@ -75,45 +75,10 @@ class PassSelection:
     positioner: dict
 
 
-def read_allocation(folder: str | Path):
-    """The allocation folder's ``summary.json``, ``homes.fits`` and ``allocation.fits``, each
-    checked (one-line errors naming the file) -> (summary, homes, allocation)."""
-    from astropy.table import Table
-
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(f"--allocation {folder}: no such folder")
-    for name in REQUIRED_FILES:
-        if not (folder / name).is_file():
-            raise InputError(f"--allocation {folder}: missing {name} (not an allocation folder?)")
-    try:
-        summary = json.loads((folder / "summary.json").read_text())
-    except (ValueError, OSError) as exc:
-        raise InputError(f"{folder / 'summary.json'}: unreadable ({exc})") from None
-    if not isinstance(summary, dict) or not isinstance(summary.get("positioner"), dict):
-        raise InputError(f"{folder / 'summary.json'}: no 'positioner' table (not an allocation?)")
-    tables = {}
-    for name in ("homes.fits", "allocation.fits"):
-        try:
-            tables[name] = Table.read(folder / name, format="fits")
-        except Exception as exc:  # astropy raises many types for a file that is not FITS
-            msg = f"{folder / name}: unreadable FITS table ({exc})".splitlines()[0]
-            raise InputError(msg) from None
-    homes, alloc = tables["homes.fits"], tables["allocation.fits"]
-    for table, name, cols in (
-        (homes, "homes.fits", ("PASS", "SPINE", "HOME_X_MM", "HOME_Y_MM", "DISABLED")),
-        (alloc, "allocation.fits", ("PASS", "SPINE", "TARGETID", "X_MM", "Y_MM")),
-    ):
-        missing = [c for c in cols if c not in table.colnames]
-        if missing:
-            raise InputError(f"{folder / name}: missing column(s) {', '.join(missing)}")
-    return summary, homes, alloc
-
-
 def load_pass(cfg: PositionConfig) -> PassSelection:
     """Read the allocation folder and select the pass and the spines."""
-    summary, homes, alloc = read_allocation(cfg.allocation)
-    positioner = summary["positioner"]
+    folder = read_allocation(cfg.allocation)
+    homes, alloc, positioner = folder.homes, folder.allocation, folder.summary["positioner"]
     passes = sorted(set(int(p) for p in homes["PASS"]))
     if cfg.pass_number not in passes:
         raise InputError(f"--pass {cfg.pass_number}: the allocation has passes {passes}")
@@ -158,7 +123,16 @@ def load_pass(cfg: PositionConfig) -> PassSelection:
 def _spine_preset(cfg: PositionConfig, positioner: dict) -> SpinePreset:
     if cfg.spine_preset is not None:
         return load_spine_preset(cfg.spine_preset)
+    return spine_preset_for(positioner)
+
+
+def spine_preset_for(positioner: dict) -> SpinePreset:
+    """The spine preset of an allocation's design: the one with its spine length and pitch, else
+    the first with its length."""
     from .spine_model import spine_preset_names
+
+    if positioner.get("kind") not in (None, "spine"):
+        raise InputError(f"design {positioner.get('name')!r} is not a tilting spine")
 
     length = float(positioner.get("spine_length_mm", 0.0))
     pitch = float(positioner.get("pitch_mm", 0.0))

@@ -14,7 +14,6 @@ from pathlib import Path
 from allocator.outputs import atomic_dir, package_versions
 
 from . import report_figures as figs
-from .stages import write_text_atomic
 
 __all__ = ["write_report", "build_report"]
 
@@ -60,7 +59,11 @@ def _img(png: bytes, alt: str) -> str:
 
 
 def _json(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
+    """A stage record for the stage table (its hash and time; absent or unreadable: None)."""
+    try:
+        return json.loads(path.read_text()) if path.is_file() else None
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
 
 
 def _yield_section(summary: dict) -> str:
@@ -123,10 +126,9 @@ def _check_rows(checks: dict) -> list[list]:
     return rows
 
 
-def _losses_section(losses: Path) -> str:
+def _losses_section(rep: dict) -> str:
     """The loss table by group, from ``losses.json`` (the same numbers as
     ``losses_summary.ecsv``, with the relative throughput)."""
-    rep = _json(losses / "losses.json")
     s, ref, p = rep["summary"], rep["reference"], rep["parameters"]
     groups = [("ALL", "overall", s["overall"])]
     groups += [(k, "class", g) for k, g in s["class"].items()]
@@ -166,21 +168,20 @@ def _losses_section(losses: Path) -> str:
     return note + _table(head, rows)
 
 
-def build_report(out: Path, cfg: dict, config_text: str) -> str:
-    """The report's HTML, from the stage folders under ``out``."""
-    from .run import format_verdict, planned_stages, verdict
+def build_report(out: Path, cfg: dict, config_text: str, found: dict | None = None,
+                 names: list | None = None) -> str:  # fmt: skip
+    """The report's HTML, from the stages' verified artifacts (``found``, read through
+    ``artifacts`` when not given) of the stages ``names`` that ran."""
+    from .run import _read_all, format_verdict, planned_stages, verdict
 
     out = Path(out)
-    alloc = out / "allocation"
-    summary = _json(alloc / "summary.json")
-    v = verdict(out, cfg)
+    planned = list(names) if names is not None else planned_stages(cfg)
+    found = found if found is not None else _read_all(out, planned)
+    alloc = found["allocation"]
+    summary = alloc.summary
+    v = verdict(out, cfg, found, planned)
     v["report"] = None
-    planned = planned_stages(cfg)
-    checks = {
-        n: c
-        for n in ("check-patch", "check-field")
-        if n in planned and (c := _json(out / n / "check.json"))
-    }
+    checks = {n: found[n].report for n in ("check-patch", "check-field") if n in planned}
     body = [f"<h1>echidna-sim run: {_esc(cfg['positioner']['geometry'])}</h1>"]
     state = "good" if v["collision_free"] else "bad"
     lines = format_verdict(v).splitlines()
@@ -196,9 +197,9 @@ def build_report(out: Path, cfg: dict, config_text: str) -> str:
     body += ["<h2>Yield by class, with bounds</h2>", _yield_section(summary)]
     body += ["<h2>Allocated and unallocated targets</h2>", _img(figs.target_maps(alloc), "maps")]
     for name in ("position-patch", "position-field"):
-        pj = _json(out / name / "positioning.json") if name in planned else None
-        if pj is None:
+        if name not in planned:
             continue
+        pj = found[name].report
         t = pj["totals"]
         fe = t["final_error_um"]
         body.append(
@@ -216,11 +217,12 @@ def build_report(out: Path, cfg: dict, config_text: str) -> str:
         if name == "position-patch" or "position-patch" not in planned:
             n = int(cfg["report"]["trajectories"])
             if n:
-                body.append(_img(figs.golf_trajectories(out / name, n), "golf trajectories"))
-    body += [
-        "<h2>Move envelopes (paper Figure 3)</h2>",
-        _img(figs.envelope_cones(alloc, int(cfg["position"]["pass"])), "envelopes"),
-    ]
+                body.append(_img(figs.golf_trajectories(found[name], n), "golf trajectories"))
+    if (summary.get("constraints") or {}).get("envelopes"):
+        body += [
+            "<h2>Move envelopes (paper Figure 3)</h2>",
+            _img(figs.envelope_cones(alloc, int(cfg["position"]["pass"])), "envelopes"),
+        ]
     if checks:
         body.append("<h2>Collisions: physics (FCL) against the envelopes</h2>")
         body.append(
@@ -231,16 +233,15 @@ def build_report(out: Path, cfg: dict, config_text: str) -> str:
             )
         )  # fmt: skip
         body.append(_img(figs.confusion_matrix(checks), "confusion matrix"))
-    losses = out / "losses"
-    rep = _json(losses / "losses.json")
-    if rep is not None and rep["summary"]["overall"].get("fibres"):
+    losses = found.get("losses") if "losses" in planned else None
+    if losses is not None and losses.report["summary"]["overall"].get("fibres"):
         body += ["<h2>Tilt distribution</h2>", _img(figs.tilt_histogram(losses), "tilts")]
-        body += ["<h2>Light lost to tilting</h2>", _losses_section(losses)]
+        body += ["<h2>Light lost to tilting</h2>", _losses_section(losses.report)]
     stages = []
-    for name in planned_stages(cfg):
+    for name in planned:
         rec = _json(out / name / "stage.json")
-        if rec is not None:
-            stages.append([name, rec["hash"][:12], rec["seconds"]])
+        if isinstance(rec, dict) and name != "report":
+            stages.append([name, str(rec.get("hash", ""))[:12], rec.get("seconds")])
     body += ["<h2>Stages</h2>", _table(["stage", "hash", "seconds"], stages)]
     versions = package_versions() | summary.get("versions", {})
     try:
@@ -266,9 +267,10 @@ def build_report(out: Path, cfg: dict, config_text: str) -> str:
     )
 
 
-def write_report(out: Path, folder: Path, cfg: dict, config_text: str) -> None:
-    """Write ``folder/report.html`` (the stage's own copy) and ``out/report.html``."""
-    text = build_report(out, cfg, config_text)
+def write_report(out: Path, folder: Path, cfg: dict, config_text: str, found: dict | None = None,
+                 names: list | None = None) -> None:  # fmt: skip
+    """Write ``folder/report.html``, the stage's file (``run`` publishes it as
+    ``OUT/report.html`` once the stage is in place)."""
+    text = build_report(out, cfg, config_text, found, names)
     with atomic_dir(folder) as tmp:
         (tmp / "report.html").write_text(text)
-    write_text_atomic(Path(out) / "report.html", text)

@@ -1,12 +1,10 @@
-"""The report's figures, each drawn from a run's stage files by matplotlib (Agg) and returned as
+"""The report's figures, each drawn from a run's verified artifacts (``artifacts``) by matplotlib (Agg) and returned as
 PNG bytes: target maps, golf trajectories, envelope cones (paper Figure 3), the collision
 confusion matrix and the tilt histogram with its fit."""
 
 from __future__ import annotations
 
 import io
-import json
-from pathlib import Path
 
 import numpy as np
 
@@ -38,16 +36,10 @@ def _png(plt, fig) -> bytes:
     return buf.getvalue()
 
 
-def _table(path: Path):
-    from astropy.table import Table
-
-    return Table.read(path)
-
-
-def target_maps(allocation: Path) -> bytes:
+def target_maps(allocation) -> bytes:
     """Allocated (left) and unallocated or not fully allocated (right) targets, by class; symbol
     size the observations made (left) or missing (right), as the paper's Figures 2, 4 and 5."""
-    t = _table(allocation / "targets.fits")
+    t = allocation.targets
     x, y = np.asarray(t["X_MM"]), np.asarray(t["Y_MM"])
     want, made = np.asarray(t["NUMOBS"]), np.asarray(t["NOBS"])
     cls = np.asarray(t["CLASS"]).astype(str)
@@ -74,13 +66,12 @@ def target_maps(allocation: Path) -> bytes:
     return _png(plt, fig)
 
 
-def golf_trajectories(positioning: Path, n_spines: int) -> bytes:
+def golf_trajectories(positioning, n_spines: int) -> bytes:
     """Tip paths of a few allocated spines around their targets (the golf moves), in um, each
     with an inset of the last moves and the tolerance circle."""
-    d = np.load(positioning / "trajectories.npz")
-    meta = json.loads((positioning / "positioning.json").read_text())
-    tolerance_um = float(meta["parameters"]["golf"]["tolerance_um"])
-    role = d["role"].astype(str)
+    d = positioning.arrays
+    tolerance_um = float(positioning.report["parameters"]["golf"]["tolerance_um"])
+    role = positioning.role
     picks = np.flatnonzero(role == "allocated")[:n_spines]
     cols = min(max(len(picks), 1), 3)
     rows = max(int(np.ceil(len(picks) / cols)), 1)
@@ -129,16 +120,15 @@ def _hull(discs: np.ndarray, n: int = 48) -> np.ndarray:
     return pts[ConvexHull(pts).vertices]
 
 
-def envelope_cones(allocation: Path, pass_number: int, pitches: float = 3.0) -> bytes:
+def envelope_cones(allocation, pass_number: int, pitches: float = 3.0) -> bytes:
     """The allocator's move envelopes near the field centre, as the paper's Figure 3: the first
     (red) and second (green) parts of each move's uncertainty; same colours may not overlap."""
     from allocator.envelopes import candidate_regions
 
-    summary = json.loads((allocation / "summary.json").read_text())
+    summary = allocation.summary
     e = float(summary["positioner"]["move_error_fraction"])
     pitch = float(summary["positioner"]["pitch_mm"])
-    homes = _table(allocation / "homes.fits")
-    alloc = _table(allocation / "allocation.fits")
+    homes, alloc = allocation.homes, allocation.allocation
     h = homes[homes["PASS"] == pass_number]
     a = alloc[alloc["PASS"] == pass_number]
     hx, hy = np.asarray(h["HOME_X_MM"]), np.asarray(h["HOME_Y_MM"])
@@ -197,13 +187,13 @@ def confusion_matrix(checks: dict[str, dict]) -> bytes:
     return _png(plt, fig)
 
 
-def tilt_histogram(losses: Path) -> bytes:
+def tilt_histogram(losses) -> bytes:
     """Tilts over the patrol radius with the paper's cubic 4t(1 - t^2) and the fitted
     2(k + 1) t (1 - t^2)^k."""
     from .tilt_stats import cubic_pdf
 
-    t = np.asarray(_table(losses / "losses.fits")["TILT"], float)
-    fit = json.loads((losses / "losses.json").read_text())["summary"]["overall"]["cubic_fit"]
+    t = np.asarray(losses.table["TILT"], float)
+    fit = losses.report["summary"]["overall"]["cubic_fit"]
     plt, fig, ax = _figure(1, 1, (6.0, 4.2))
     a = ax[0, 0]
     a.hist(np.clip(t, 0, 1), bins=20, range=(0, 1), density=True, color="0.75",

@@ -16,14 +16,46 @@ Stages (each a folder under the output, resumable, see ``stages``):
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from .stages import StageRunner, digest, file_digest, write_text_atomic
+from allocator.errors import InputError
 
-__all__ = ["run_pipeline", "planned_stages", "verdict", "format_verdict"]
+from . import artifacts
+from .stages import StageRunner, digest, file_digest, sweep_temporaries, write_text_atomic
+
+__all__ = [
+    "STAGES",
+    "RunPlan",
+    "preflight",
+    "run_pipeline",
+    "planned_stages",
+    "verdict",
+    "format_verdict",
+]
+
+STAGES = (
+    "allocation",
+    "position-patch",
+    "position-field",
+    "check-patch",
+    "check-field",
+    "losses",
+    "report",
+)
 
 
-def planned_stages(cfg: dict) -> list[str]:
+@dataclass(frozen=True)
+class RunPlan:
+    """What a configuration will run, decided before any folder is touched: the stages in order,
+    the configured stages the design cannot run (stage -> why), and the resource estimate."""
+
+    stages: tuple[str, ...]
+    skipped: dict = field(default_factory=dict)
+    resources: object = None
+
+
+def _configured(cfg: dict) -> list[str]:
     p = cfg["position"]
     names = ["allocation"]
     if p["patch_spines"]:
@@ -35,6 +67,72 @@ def planned_stages(cfg: dict) -> list[str]:
     if p["field"]:
         names.append("check-field")
     return names + ["losses", "report"]
+
+
+def _design_gaps(cfg: dict) -> dict[str, str]:
+    """The configured stages this design cannot run, with the reason (one line each)."""
+    from allocator.pipeline import resolve_positioner
+
+    pos = resolve_positioner(_allocation_config(cfg))
+    gaps: dict[str, str] = {}
+    if not pos.is_spine:
+        why = f"design {pos.name!r} is {pos.kind}, not a tilting spine: no spine model"
+        gaps = {n: why for n in ("position-patch", "position-field", "check-patch",
+                                 "check-field")}  # fmt: skip
+        gaps["losses"] = f"design {pos.name!r} is {pos.kind}: no tilt losses"
+        return gaps
+    from .position import spine_preset_for
+
+    try:
+        preset = spine_preset_for(pos.to_dict())
+    except InputError as exc:
+        why = f"no spine model for design {pos.name!r} ({exc})"
+        return {n: why for n in ("position-patch", "position-field", "check-patch",
+                                 "check-field", "losses")}  # fmt: skip
+    from .fast_model import load_fast_model
+
+    try:
+        load_fast_model(preset, preset.nonideal.zenith_deg)
+    except InputError as exc:
+        gaps["position-field"] = gaps["check-field"] = f"no fast move model ({exc})"
+    return gaps
+
+
+def planned_stages(cfg: dict) -> list[str]:
+    """The stages that run: those configured that the design supports."""
+    gaps = _design_gaps(cfg)
+    names = [n for n in _configured(cfg) if n not in gaps]
+    if "losses" in names and not any(n.startswith("position-") for n in names):
+        names.remove("losses")  # losses need a positioning's real tips
+    return names
+
+
+def preflight(cfg: dict, max_memory_gb: float | None = None) -> RunPlan:
+    """Everything about ``cfg`` that can be known before a folder is touched: the catalogue's
+    content (read and checked), the stages the design supports, the allocation's memory against
+    ``max_memory_gb`` (else ``[allocate] max_memory_gb``, else the memory available)."""
+    from allocator.catalog import read_catalog
+    from allocator.pipeline import MOCK_CATALOGS, estimate_resources, resolve_positioner
+    from allocator.resources import check_memory
+
+    acfg = _allocation_config(cfg)
+    n_targets = None
+    source = cfg["catalog"]["source"]
+    if source != "poisson" and source not in MOCK_CATALOGS:
+        where = f"[catalog] source {source}"
+        try:
+            n_targets = read_catalog(source, resolve_positioner(acfg)).n_targets
+        except InputError as exc:
+            raise InputError(f"{where}: {exc}" if source not in str(exc) else str(exc)) from None
+    estimate = estimate_resources(acfg, n_targets)
+    limit = max_memory_gb if max_memory_gb is not None else cfg["allocate"].get("max_memory_gb")
+    check_memory(estimate, limit)
+    configured = _configured(cfg)
+    gaps = _design_gaps(cfg)
+    stages = planned_stages(cfg)
+    skipped = {n: gaps.get(n, "no positioning to take the tips from") for n in configured
+               if n not in stages}  # fmt: skip
+    return RunPlan(tuple(stages), skipped, estimate)
 
 
 def _allocation_config(cfg: dict):
@@ -58,12 +156,14 @@ def _allocation_config(cfg: dict):
     )
 
 
-def _write_allocation(cfg: dict, progress: bool):
+def _write_allocation(cfg: dict, progress: bool, max_memory_gb):
     def write(folder: Path) -> None:
         from allocator import run_allocation
         from allocator.outputs import write_allocation
 
-        write_allocation(run_allocation(_allocation_config(cfg), progress=progress), folder)
+        run = run_allocation(_allocation_config(cfg), progress=progress,
+                             max_memory_gb=max_memory_gb)  # fmt: skip
+        write_allocation(run, folder)
 
     return write
 
@@ -152,6 +252,13 @@ def _position_parameters(cfg: dict, backend: str) -> dict:
     return p
 
 
+def _allocation_parameters(cfg: dict) -> dict:
+    """The allocation's key: the sections that decide it (a memory limit does not)."""
+    out = {k: dict(cfg[k]) for k in ("catalog", "positioner", "allocate")}
+    out["allocate"].pop("max_memory_gb", None)
+    return out
+
+
 def run_pipeline(
     cfg: dict,
     out: str | Path,
@@ -159,79 +266,135 @@ def run_pipeline(
     config_text: str = "",
     report: bool = True,
     log=print,
+    plan: RunPlan | None = None,
+    max_memory_gb: float | None = None,
 ) -> dict:
-    """Run (or resume) every stage of ``cfg`` under ``out``; returns the verdict."""
+    """Run (or resume) every stage of ``cfg`` under ``out``; returns the verdict.
+
+    The caller owns ``out`` (``run_folder.RunFolder``: its lock, its stale temporaries); ``plan``
+    is ``preflight``'s, made when none is given."""
     from tqdm import tqdm
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    names = planned_stages(cfg) if report else planned_stages(cfg)[:-1]
+    plan = plan or preflight(cfg, max_memory_gb)
+    limit = max_memory_gb if max_memory_gb is not None else cfg["allocate"].get("max_memory_gb")
+    names = [n for n in plan.stages if report or n != "report"]
     bar = tqdm(total=len(names), desc="echidna-sim run", unit="stage", disable=not progress)
+
+    def say(line: str) -> None:
+        if log is not None:
+            (bar.write if progress else log)(line)
 
     def done(rec):
         bar.update(1)
-        state = "up to date, skipped" if rec.skipped else f"done in {rec.seconds:.1f} s"
-        if log is not None:
-            (bar.write if progress else log)(f"stage {rec.name}: {state}")
+        say(f"stage {rec.name}: " + ("up to date, skipped" if rec.skipped
+                                     else f"done in {rec.seconds:.1f} s"))  # fmt: skip
 
-    runner = StageRunner(out, done)
-    write_text_atomic(
-        out / "run.json",
-        json.dumps({"config": cfg, "stages": names}, indent=2, default=str) + "\n",
-    )
+    for name, why in plan.skipped.items():
+        if report or name != "report":
+            say(f"stage {name}: not run, {why}")
+    out.mkdir(parents=True, exist_ok=True)
+    sweep_temporaries(out, list(STAGES), say)
+    runner = StageRunner(out, done, say)
+    record = json.dumps({"config": cfg, "stages": names, "skipped": plan.skipped}, indent=2,
+                        default=str) + "\n"  # fmt: skip
+    write_text_atomic(out / "run.json", record)
     alloc_inputs = _files({"catalogue": cfg["catalog"]["source"],
                            "geometry": cfg["positioner"]["geometry"]})  # fmt: skip
-    alloc_params = {k: cfg[k] for k in ("catalog", "positioner", "allocate")}
     try:
-        a = runner.run("allocation", alloc_params, alloc_inputs, _write_allocation(cfg, progress))
+        a = runner.run(
+            "allocation", _allocation_parameters(cfg), alloc_inputs,
+            _write_allocation(cfg, progress, limit),
+            lambda f: artifacts.read_allocation(f, full=True),
+        )  # fmt: skip
         positioned = {}
         for backend, name in (("mujoco", "position-patch"), ("fast", "position-field")):
             if name in names:
                 positioned[name] = runner.run(
                     name,
                     _position_parameters(cfg, backend),
-                    {"allocation": a.hash},
+                    {"allocation": a.outputs_digest},
                     _write_position(cfg, a.folder, backend, progress),
+                    lambda f: _read_matched_positioning(f, a.artifact),
                 )
         for pname, cname in (("position-patch", "check-patch"), ("position-field", "check-field")):
             if cname in names:
+                pos = positioned[pname]
                 runner.run(
                     cname,
                     cfg["check"],
-                    {"allocation": a.hash, "positioning": positioned[pname].hash},
-                    _write_check(cfg, a.folder, positioned[pname].folder),
+                    {"allocation": a.outputs_digest, "positioning": pos.outputs_digest},
+                    _write_check(cfg, a.folder, pos.folder),
+                    lambda f, pos=pos: artifacts.read_check(f, pos.artifact),
                 )
-        tips = positioned.get("position-field") or positioned["position-patch"]
-        runner.run(
-            "losses",
-            cfg["losses"],
-            {"allocation": a.hash, "positioning": tips.hash}
-            | _files({"optics": cfg["losses"]["optics"]}),
-            _write_losses(cfg, a.folder, tips.folder),
-        )
+        if "losses" in names:
+            tips = positioned.get("position-field") or positioned["position-patch"]
+            runner.run(
+                "losses",
+                cfg["losses"],
+                {"allocation": a.outputs_digest, "positioning": tips.outputs_digest}
+                | _files({"optics": cfg["losses"]["optics"]}),
+                _write_losses(cfg, a.folder, tips.folder),
+                lambda f: artifacts.read_losses(f, a.artifact),
+            )
         if report:
             from .report import write_report
 
-            inputs = {n: r.hash for n, r in runner.records.items()}
-            runner.run(
+            inputs = {n: r.outputs_digest for n, r in runner.records.items()}
+            found = {n: r.artifact for n, r in runner.records.items()}
+            rep = runner.run(
                 "report",
                 {"report": cfg["report"], "config_text": digest(config_text)},
                 inputs,
-                lambda folder: write_report(out, folder, cfg, config_text),
+                lambda folder: write_report(out, folder, cfg, config_text, found, names),
+                artifacts.read_report,
             )
+            _publish_report(out, rep.artifact, say)
     finally:
         bar.close()
-    return verdict(out, cfg)
+    return verdict(out, cfg, {n: r.artifact for n, r in runner.records.items()}, names)
 
 
-def _json(path: Path) -> dict | None:
-    return json.loads(path.read_text()) if path.is_file() else None
+def _read_matched_positioning(folder: Path, alloc) -> artifacts.Positioning:
+    pos = artifacts.read_positioning(folder)
+    artifacts.match_positioning(alloc, pos)
+    return pos
 
 
-def verdict(out: Path, cfg: dict) -> dict:
-    """The one answer a user wants: yield, collision safety, light lost (from the stage files)."""
+def _publish_report(out: Path, text: str, say) -> None:
+    """``OUT/report.html``: the report stage's verified copy, rewritten when it differs."""
+    top = out / "report.html"
+    try:
+        same = top.is_file() and top.read_text() == text
+    except (OSError, UnicodeDecodeError):
+        same = False
+    if not same:
+        if top.exists():
+            say("report.html does not verify (differs from report/report.html); rewritten")
+        write_text_atomic(top, text)
+
+
+def _read_all(out: Path, names: list[str]) -> dict:
+    """The artifacts of a finished run folder, each through its reader."""
+    found: dict = {"allocation": artifacts.read_allocation(out / "allocation")}
+    for name in ("position-patch", "position-field"):
+        if name in names:
+            found[name] = artifacts.read_positioning(out / name)
+    for pname, cname in (("position-patch", "check-patch"), ("position-field", "check-field")):
+        if cname in names:
+            found[cname] = artifacts.read_check(out / cname, found[pname])
+    if "losses" in names:
+        found["losses"] = artifacts.read_losses(out / "losses", found["allocation"])
+    return found
+
+
+def verdict(out: Path, cfg: dict, found: dict | None = None, names: list | None = None) -> dict:
+    """The one answer a user wants: yield, collision safety, light lost, from the stages'
+    verified artifacts (``found``; read through ``artifacts`` when not given)."""
     out = Path(out)
-    s = _json(out / "allocation" / "summary.json")
+    names = list(names) if names is not None else planned_stages(cfg)
+    found = found if found is not None else _read_all(out, names)
+    s = found["allocation"].summary
     y = s["yields"]["total"]
     v = {
         "geometry": cfg["positioner"]["geometry"],
@@ -245,33 +408,29 @@ def verdict(out: Path, cfg: dict) -> dict:
         "positioning": {},
         "checks": {},
     }
-    planned = planned_stages(cfg)
-    for name in [n for n in ("position-patch", "position-field") if n in planned]:
-        pj = _json(out / name / "positioning.json")
-        if pj is not None:
-            t = pj["totals"]
-            v["positioning"][name] = {
-                "backend": pj["parameters"]["backend"],
-                "allocated": t["allocated"],
-                "within_tolerance": t["within_tolerance"],
-                "tolerance_um": pj["parameters"]["golf"]["tolerance_um"],
-                "final_error_um_median": t["final_error_um"].get("median"),
-                "iterations_max": t["iterations_max"],
-                "instrument_seconds": t["instrument_seconds"],
-            }
-    for name in [n for n in ("check-patch", "check-field") if n in planned]:
-        c = _json(out / name / "check.json")
-        if c is not None:
-            v["checks"][name] = {
-                "spines": c["counts"]["spines"],
-                "pair_moves": c["counts"]["pair_moves"],
-                "collisions": c["counts"]["collisions"],
-                "missed_by_envelopes": c["confusion"]["collided_allowed_missed"],
-                "min_clearance_mm": c["min_clearance_mm"]["all_pairs"].get("min"),
-            }
-    loss = _json(out / "losses" / "losses.json")
-    if loss is not None and loss["summary"]["overall"].get("fibres"):
-        o = loss["summary"]["overall"]
+    for name in [n for n in ("position-patch", "position-field") if n in names]:
+        pj = found[name].report
+        t = pj["totals"]
+        v["positioning"][name] = {
+            "backend": pj["parameters"]["backend"],
+            "allocated": t["allocated"],
+            "within_tolerance": t["within_tolerance"],
+            "tolerance_um": pj["parameters"]["golf"]["tolerance_um"],
+            "final_error_um_median": t["final_error_um"].get("median"),
+            "iterations_max": t["iterations_max"],
+            "instrument_seconds": t["instrument_seconds"],
+        }
+    for name in [n for n in ("check-patch", "check-field") if n in names]:
+        c = found[name].report
+        v["checks"][name] = {
+            "spines": c["counts"]["spines"],
+            "pair_moves": c["counts"]["pair_moves"],
+            "collisions": c["counts"]["collisions"],
+            "missed_by_envelopes": c["confusion"]["collided_allowed_missed"],
+            "min_clearance_mm": c["min_clearance_mm"]["all_pairs"].get("min"),
+        }
+    if "losses" in names and found["losses"].report["summary"]["overall"].get("fibres"):
+        o = found["losses"].report["summary"]["overall"]
         v["losses"] = {
             "fibres": o["fibres"],
             "tilt_rms": o["tilt_rms"],
@@ -279,9 +438,10 @@ def verdict(out: Path, cfg: dict) -> dict:
             "sn_loss_pct": 100.0 * o["mean_sn_loss"],
             "speed_loss_pct": 100.0 * o["mean_speed_loss"],
         }
+    v["collision_checked"] = bool(v["checks"])
     v["collision_free"] = all(c["collisions"] == 0 for c in v["checks"].values())
     report = out / "report.html"
-    v["report"] = str(report) if report.is_file() else None
+    v["report"] = str(report) if "report" in names and report.is_file() else None
     return v
 
 
@@ -324,9 +484,13 @@ def format_verdict(v: dict) -> str:
             f"{ls['speed_loss_pct']:.2f}% (rms tilt {ls['tilt_rms']:.3f} of the patrol radius, "
             f"mean {ls['tilt_deg_mean']:.2f} deg, {ls['fibres']} fibres)"
         )
+    if not v.get("collision_checked", True):
+        state = "allocation only, no collision check (the design has no spine model)"
+    else:
+        state = "no collisions" if v["collision_free"] else "COLLISIONS FOUND"
     lines.append(
         "verdict: "
-        + ("no collisions" if v["collision_free"] else "COLLISIONS FOUND")
+        + state
         + (f"; report {v['report']}" if v.get("report") else "")
     )
     return "\n".join(lines)

@@ -2,7 +2,8 @@
 
     [catalog]     source = "poisson" | "desi-mock" | "4most-high" | "4most-low" | a catalogue file
     [positioner]  geometry, field_deg, passes, error_fraction, dither, type_layout
-    [allocate]    seed, trials_per_sp, tilt_weight, tilt_reading, reassign, exact, ...
+    [allocate]    seed, trials_per_sp, tilt_weight, tilt_reading, reassign, exact, ...,
+                  max_memory_gb (a limit, not part of the allocation's key)
     [position]    pass, patch_spines (MuJoCo), field (fast model on every spine), golf settings
     [check]       resolution_um, path_slack_um
     [losses]      optics, focus, noise
@@ -23,6 +24,7 @@ from pathlib import Path
 
 from allocator.errors import InputError
 from allocator.pipeline import MOCK_CATALOGS
+from allocator.resources import MAX_FIELD_DEG
 
 __all__ = ["DEFAULTS", "load_run_config", "validate_run_config", "read_toml", "MOCK_SOURCES"]
 
@@ -49,6 +51,7 @@ DEFAULTS: dict[str, dict] = {
         "exact": False,
         "exact_time_limit_s": 300.0,
         "exclusion_reading": "separation",
+        "max_memory_gb": None,
     },
     "position": {
         "pass": 1,
@@ -82,12 +85,13 @@ _CHOICES = {
 # (section, key) -> (type, lower, upper, lower inclusive); the upper bound is inclusive, except
 # for the fractions in _BELOW_ONE, which must stay below it
 _NUMBERS = {
-    ("positioner", "field_deg"): (float, 0.0, 20.0, False),
+    ("positioner", "field_deg"): (float, 0.0, MAX_FIELD_DEG, False),
     ("positioner", "passes"): (int, 1, 100, True),
     ("positioner", "error_fraction"): (float, 0.0, 1.0, False),
     ("allocate", "seed"): (int, 0, 2**63 - 1, True),
     ("allocate", "trials_per_sp"): (float, 0.0, 1e9, False),
     ("allocate", "exact_time_limit_s"): (float, 0.0, 1e6, False),
+    ("allocate", "max_memory_gb"): (float, 0.0, 1e6, False),
     ("position", "pass"): (int, 1, 100, True),
     ("position", "patch_spines"): (int, 0, 10_000, True),
     ("position", "seed"): (int, 0, 2**63 - 1, True),

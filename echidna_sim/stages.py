@@ -1,13 +1,22 @@
-"""Resumable stages: a stage is skipped when its outputs exist and its inputs and parameters hash
-the same (``stage.json`` lists the outputs; a missing one re-runs the stage).
+"""Resumable stages whose outputs are verified before they are trusted.
 
-Each stage writes one folder ``OUT/<name>/`` (atomically: the stage's writer builds it aside and
-renames it into place) and then ``OUT/<name>/stage.json``, its record: the hash, the parameters,
-the hashes of the stages it read, the code's version and its run time.  The record is written
-last, by rename, so a stage interrupted at any point (Ctrl-C, a crash, a killed worker) leaves
-either its finished outputs with their record, or no record at all, and is then simply run
-again.  Downstream stages hash their inputs' hashes, so changing a stage's parameters re-runs it
-and everything after it.
+Each stage writes one folder ``OUT/<name>/`` with ``stage.json``, its record: the key (a SHA-256
+over the stage's parameters, the digests of the upstream outputs it read and the code's
+version), and for every output file its size and SHA-256.  A stage is skipped only when its key
+matches, every output has the recorded size and digest, and the stage's own reader
+(``artifacts``) accepts the content; anything else is rebuilt, with one line saying why.
+
+A stage is built aside, in ``OUT/.<name>.new-<pid>/``, its outputs read back by the reader, its
+record written there, and only then swapped into place (the old folder renamed away and
+removed).  So a stage record is never replaced before its new outputs are complete, a failure
+or an interrupt at any moment leaves the finished stage as it was (or, in the instant between the
+two renames, the complete new stage beside it, which the next start moves into place), and a
+later failure never removes a finished stage.  A stage that resumes work of its own inside the
+stage may keep it in ``OUT/<name>/.partial/`` (``StageRunner.partial_dir``), which the sweep of
+stale temporaries leaves alone.
+
+The key holds the digests of the upstream stages' outputs, not only their parameters: a rebuilt
+upstream stage whose outputs differ rebuilds everything that read it.
 """
 
 from __future__ import annotations
@@ -16,17 +25,31 @@ import functools
 import hashlib
 import json
 import os
+import re
+import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 
 from allocator.errors import InputError
 
-__all__ = ["StageRecord", "StageRunner", "digest", "file_digest", "write_text_atomic"]
+from .errors import SimulationError
+
+__all__ = [
+    "StageRecord",
+    "StageRunner",
+    "digest",
+    "file_digest",
+    "write_text_atomic",
+    "sweep_temporaries",
+    "PARTIAL",
+]
 
 RECORD = "stage.json"
+PARTIAL = ".partial"
+_TEMP = re.compile(r"^\.(?P<name>.+?)\.(?P<kind>new|old|tmp)-(?P<pid>\d+)")
 
 
 @functools.cache
@@ -83,6 +106,56 @@ def write_text_atomic(path: Path, text: str) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def _remove(path: Path) -> None:
+    if path.is_symlink() or path.is_file():
+        path.unlink(missing_ok=True)
+    elif path.is_dir():
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def _outputs(folder: Path) -> dict[str, dict]:
+    return {
+        p.name: {"bytes": p.stat().st_size, "sha256": file_digest(p)}
+        for p in sorted(folder.iterdir())
+        if p.is_file() and p.name != RECORD
+    }
+
+
+def sweep_temporaries(out: Path, names: list[str], log=None) -> None:
+    """Remove the stale temporaries of earlier runs in ``out`` (the caller holds its lock): the
+    ``.<name>.new-PID`` / ``.old-PID`` / ``.tmp-PID`` entries of the stages, ``run.json`` and
+    ``report.html``, and the writers' own ``..<name>...`` folders.  A complete new stage whose
+    swap was interrupted (no ``<name>`` folder, a record in ``.<name>.new-PID``) is moved into
+    place instead.  ``<stage>/.partial/`` folders are kept."""
+    own = set(names) | {"run.json", "report.html"}
+    for entry in sorted(out.iterdir()):
+        m = _TEMP.match(entry.name)
+        if m is None:
+            continue
+        base = m.group("name").lstrip(".").split(".new-")[0]
+        if base not in own:
+            continue
+        final = out / base
+        if (
+            m.group("kind") == "new"
+            and not entry.name.startswith("..")
+            and base in names
+            and not final.exists()
+            and (entry / RECORD).is_file()
+        ):
+            entry.rename(final)
+            if log is not None:
+                log(f"stage {base}: completed by an interrupted run, moved into place")
+            continue
+        _remove(entry)
+    for name in names:  # a writer's own temporary inside a stage folder
+        folder = out / name
+        if folder.is_dir() and not folder.is_symlink():
+            for entry in folder.iterdir():
+                if entry.name.startswith(".") and entry.name != PARTIAL:
+                    _remove(entry)
+
+
 @dataclass
 class StageRecord:
     name: str
@@ -90,51 +163,119 @@ class StageRecord:
     folder: Path
     skipped: bool
     seconds: float
+    outputs_digest: str = ""
+    artifact: object = None  # what the stage's reader returned
+    rebuilt_because: str | None = None
 
 
+@dataclass
 class StageRunner:
-    """Runs named stages under ``out``; ``on_done(record)`` is called after each."""
+    """Runs named stages under ``out``; ``on_done(record)`` is called after each and ``log``
+    receives the one-line reasons for rebuilding."""
 
-    def __init__(self, out: Path, on_done: Callable[[StageRecord], None] | None = None):
-        self.out = Path(out)
-        self.on_done = on_done
-        self.records: dict[str, StageRecord] = {}
+    out: Path
+    on_done: Callable[[StageRecord], None] | None = None
+    log: Callable[[str], None] | None = None
+    records: dict[str, StageRecord] = field(default_factory=dict)
+
+    def partial_dir(self, name: str) -> Path:
+        """A folder for a stage's resumable partial results, kept across failed attempts."""
+        path = Path(self.out) / name / PARTIAL
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+
+    def _verify(self, folder: Path, h: str, read: Callable[[Path], object]):
+        """(artifact, None) when the stage at ``folder`` is up to date and verifies, else
+        (None, reason) -- reason None when there is simply nothing (or another key) there."""
+        rec_path = folder / RECORD
+        if not rec_path.is_file():
+            return None, None
+        try:
+            old = json.loads(rec_path.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            return None, f"{RECORD} is unreadable"
+        if not isinstance(old, dict) or old.get("hash") != h:
+            return None, None
+        outputs = old.get("outputs")
+        if not isinstance(outputs, dict) or not outputs:
+            return None, f"{RECORD} lists no output digests"
+        for fname, want in outputs.items():
+            path = folder / fname
+            if not path.is_file():
+                return None, f"{fname} is missing"
+            if not isinstance(want, dict) or path.stat().st_size != want.get("bytes"):
+                return None, f"{fname} does not verify (size differs from its record)"
+            if file_digest(path) != want.get("sha256"):
+                return None, f"{fname} does not verify (SHA-256 differs from its record)"
+        try:
+            artifact = read(folder)
+        except InputError as exc:
+            return None, f"its outputs do not verify ({exc})"
+        return artifact, None
 
     def run(
-        self, name: str, parameters: dict, inputs: dict[str, str], write: Callable[[Path], None]
+        self,
+        name: str,
+        parameters: dict,
+        inputs: dict[str, str],
+        write: Callable[[Path], None],
+        read: Callable[[Path], object],
     ) -> StageRecord:
-        """``write(folder)`` must create ``folder`` with the stage's outputs (atomically)."""
-        folder = self.out / name
+        """``write(folder)`` creates ``folder`` with the stage's outputs; ``read(folder)`` is the
+        stage's validating reader (``artifacts``), which must accept them."""
+        out = Path(self.out)
+        folder = out / name
         h = digest(
             {"stage": name, "parameters": parameters, "inputs": inputs, "version": _version()}
         )
-        rec_path = folder / RECORD
-        if rec_path.is_file():
-            try:
-                old = json.loads(rec_path.read_text())
-            except (OSError, json.JSONDecodeError):
-                old = {}
-            outputs = old.get("outputs") or []
-            intact = bool(outputs) and all((folder / f).is_file() for f in outputs)
-            if old.get("hash") == h and intact:
-                rec = StageRecord(name, h, folder, True, float(old.get("seconds", 0.0)))
-                return self._done(rec)
-            rec_path.unlink()
+        artifact, reason = self._verify(folder, h, read)
+        if artifact is not None:
+            old = json.loads((folder / RECORD).read_text())
+            rec = StageRecord(name, h, folder, True, float(old.get("seconds", 0.0)),
+                              digest(old["outputs"]), artifact)  # fmt: skip
+            return self._done(rec)
+        if reason is not None and self.log is not None:
+            self.log(f"stage {name}: {reason}; rebuilding")
+        new = out / f".{name}.new-{os.getpid()}"
+        _remove(new)
         t0 = time.perf_counter()
-        write(folder)
-        seconds = time.perf_counter() - t0
-        outputs = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name != RECORD)
-        record = {
-            "stage": name,
-            "hash": h,
-            "outputs": outputs,
-            "parameters": parameters,
-            "inputs": inputs,
-            "seconds": seconds,
-            "version": _version(),
-        }
-        write_text_atomic(rec_path, json.dumps(record, indent=2, default=str) + "\n")
-        return self._done(StageRecord(name, h, folder, False, seconds))
+        try:
+            write(new)
+            seconds = time.perf_counter() - t0
+            outputs = _outputs(new)
+            try:  # a writer's bug is caught here, before anything is replaced
+                artifact = read(new)
+            except InputError as exc:
+                text = str(exc).replace(str(new), f"{name} (as written)")
+                raise SimulationError(f"stage {name} wrote outputs that do not verify: {text}")
+            record = {
+                "stage": name,
+                "hash": h,
+                "outputs": outputs,
+                "parameters": parameters,
+                "inputs": inputs,
+                "seconds": seconds,
+                "version": _version(),
+            }
+            write_text_atomic(new / RECORD, json.dumps(record, indent=2, default=str) + "\n")
+            self._swap(new, folder)
+        finally:
+            _remove(new)
+        rec = StageRecord(name, h, folder, False, seconds, digest(outputs), artifact, reason)
+        return self._done(rec)
+
+    @staticmethod
+    def _swap(new: Path, folder: Path) -> None:
+        partial = folder / PARTIAL
+        if folder.is_symlink() or folder.exists():
+            old = folder.with_name(f".{folder.name}.old-{os.getpid()}")
+            _remove(old)
+            folder.rename(old)
+            new.rename(folder)
+            _remove(old)  # a symlinked stage: the link goes, what it pointed to stays
+        else:
+            new.rename(folder)
+        _remove(partial)  # the stage is complete: its partial results are spent
 
     def _done(self, rec: StageRecord) -> StageRecord:
         self.records[rec.name] = rec
