@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import re
 import shutil
 import tempfile
 from importlib import metadata
@@ -48,26 +49,56 @@ def package_versions() -> dict:
     return out
 
 
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    return True
+
+
+def _remove(path: Path) -> None:
+    if path.is_symlink() or path.is_file():
+        path.unlink(missing_ok=True)
+    else:
+        shutil.rmtree(path, ignore_errors=True)
+
+
 class atomic_dir:
-    """Context manager: yields a temporary folder that replaces ``final`` on success."""
+    """Context manager: yields a temporary folder ``.NAME.tmp-PID-XXXX`` beside ``final`` that
+    replaces ``final`` on success.  Temporaries of the same name left by dead processes (a killed
+    run) are removed on entry; a ``final`` that is a symbolic link is replaced by the new folder,
+    and what the link pointed to is left alone."""
 
     def __init__(self, final: str | Path):
         self.final = Path(final)
 
+    def _sweep(self) -> None:
+        pattern = re.compile(rf"^\.{re.escape(self.final.name)}\.(tmp|old)-(\d+)")
+        for entry in self.final.parent.iterdir():
+            m = pattern.match(entry.name)
+            if m and int(m.group(2)) != os.getpid() and not _pid_alive(int(m.group(2))):
+                _remove(entry)
+
     def __enter__(self) -> Path:
         self.final.parent.mkdir(parents=True, exist_ok=True)
-        self.tmp = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.", dir=self.final.parent))
+        self._sweep()
+        prefix = f".{self.final.name}.tmp-{os.getpid()}-"
+        self.tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=self.final.parent))
         return self.tmp
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is not None:
             shutil.rmtree(self.tmp, ignore_errors=True)
             return False
-        if self.final.exists():
+        if self.final.is_symlink() or self.final.exists():
             old = self.final.with_name(f".{self.final.name}.old-{os.getpid()}")
+            _remove(old)
             self.final.rename(old)
             self.tmp.rename(self.final)
-            shutil.rmtree(old, ignore_errors=True)
+            _remove(old)
         else:
             self.tmp.rename(self.final)
         return False

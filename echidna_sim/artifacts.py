@@ -218,7 +218,10 @@ def _summary(folder: Path) -> tuple[dict, int, int, int, int, int]:
     n_targets = _int(path, s, "counts", "targets")
     n_cands = _int(path, s, "counts", "candidates")
     n_passes = _int(path, s, "parameters", "passes", lo=1)
-    made = _int(path, s, "yields", "total", "observations_made")
+    by_type = s["yields"].get("by_spine_type") if isinstance(s["yields"], dict) else None
+    if not isinstance(by_type, dict) or not by_type:
+        _fail(path, "yields.by_spine_type must be a non-empty table")
+    made = sum(_int(path, s, "yields", "by_spine_type", k, "fibres_allocated") for k in by_type)
     types = s["positioner"].get("spine_types")
     if not isinstance(types, list) or not types:
         _fail(path, "positioner.spine_types must be a non-empty list")
@@ -254,8 +257,9 @@ def read_allocation(folder: str | Path, full: bool = False) -> AllocationFolder:
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"--allocation {folder}: no such folder")
-    if not (folder / "summary.json").is_file():
-        raise InputError(f"--allocation {folder}: missing summary.json (not an allocation folder?)")
+    for name in ("summary.json", "homes.fits", "allocation.fits", "targets.fits"):
+        if not (folder / name).is_file():
+            raise InputError(f"--allocation {folder}: missing {name} (not an allocation folder?)")
     summary, n_s, n_p, n_t, n_c, made = _summary(folder)
     types = _type_names(folder / "summary.json", summary)
     homes_path, alloc_path, tpath = (folder / n for n in ("homes.fits", "allocation.fits",
@@ -482,17 +486,14 @@ def match_positioning(alloc: AllocationFolder, pos: Positioning) -> int:
     and targets; returns the pass."""
     p = int(pos.report["parameters"]["pass"])
     folder = alloc.folder
+    jpath = (pos.folder or Path(".")) / "positioning.json"
     if p > alloc.n_passes:
-        raise InputError(
-            f"the positioning does not match allocation {folder}: pass {p} beyond its "
-            f"{alloc.n_passes} passes"
-        )
+        _fail(jpath, f"parameters.pass {p} is beyond the {alloc.n_passes} passes of allocation "
+                     f"{folder}")  # fmt: skip
     bad = (pos.spine < 0) | (pos.spine >= alloc.n_spines)
     if bad.any():
-        raise InputError(
-            f"the positioning does not match allocation {folder}: spines "
-            f"{pos.spine[bad][:5].tolist()} are not in its pass {p}"
-        )
+        _fail(jpath, f"spines {pos.spine[bad][:5].tolist()} are not spines of allocation "
+                     f"{folder} (trajectories.npz spine)")  # fmt: skip
     home = alloc.home_of(p, pos.spine)
     if np.abs(home - pos.pivot[:, :2]).max() > HOME_TOLERANCE_MM:
         raise InputError(

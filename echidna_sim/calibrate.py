@@ -78,11 +78,22 @@ def _allocate(cfg: CalibrationConfig, e: float, out: Path):
 
 
 def run_calibration(cfg: CalibrationConfig, progress: bool = True) -> dict:
+    """Allocate, position and check every combination; the allocations and positionings live in
+    a temporary folder that is always removed, and an error never names it."""
+    work = Path(tempfile.mkdtemp(prefix="calibrate-"))
+    try:
+        return _calibrate(cfg, progress, work)
+    except InputError as exc:
+        raise InputError(str(exc).replace(str(work), "(calibration work folder)")) from None
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _calibrate(cfg: CalibrationConfig, progress: bool, work: Path) -> dict:
     from .check import CheckConfig, confusion, run_check
     from .golf import GolfSettings
     from .position import PositionConfig, run_position, write_position
 
-    work = Path(tempfile.mkdtemp(prefix="calibrate-"))
     yields = {}
     for e in sorted(set(cfg.error_fractions)):
         yields[e] = _allocate(cfg, e, work / f"alloc-{e:g}")
@@ -167,7 +178,6 @@ def run_calibration(cfg: CalibrationConfig, progress: bool = True) -> dict:
                         "safe_error_fractions": [r["error_fraction"] for r in safe],
                     }
                 )
-    shutil.rmtree(work, ignore_errors=True)
     for r in rows:
         if not np.isfinite(r["min_clearance_mm"]):
             r["min_clearance_mm"] = None

@@ -27,6 +27,7 @@ import io
 import itertools
 import json
 import os
+import shutil
 import socket
 import time
 from pathlib import Path
@@ -129,11 +130,14 @@ def load_study(path: str | Path) -> dict:
 
 def run_point(cfg: dict, folder: str, report: bool) -> dict:
     """One point (on a worker): the resumable pipeline, then its row of results."""
+    from .artifacts import read_allocation
     from .run import run_pipeline
+    from .run_folder import RunFolder
 
     t0 = time.perf_counter()
-    v = run_pipeline(cfg, folder, progress=False, report=report, log=None)
-    summary = json.loads((Path(folder) / "allocation" / "summary.json").read_text())
+    with RunFolder(folder, flag="point folder") as out:
+        v = run_pipeline(cfg, out, progress=False, report=report, log=None)
+    summary = read_allocation(Path(folder) / "allocation").summary
     fib = summary["yields"]["by_spine_type"]
     fibres = sum(t["fibres"] for t in fib.values())
     made = sum(t["fibres_allocated"] for t in fib.values())
@@ -253,29 +257,32 @@ def run_sweep(
         log(f"{counts['points']} points, {counts['already_done']} already in {results}")
     if not todo:
         return counts
-    cluster = None
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="30s")
-        except (ValueError, OSError, TimeoutError) as exc:
-            msg = f"--scheduler {scheduler}: cannot connect ({type(exc).__name__}: {exc})"
-            raise InputError(msg.splitlines()[0]) from None
-    else:
-        import logging
-
-        n = workers or study["study"]["workers"]
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)  # fmt: skip
-        client = Client(cluster)
-    report = bool(study["study"]["report"])
-    lock = None
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    lock = open(out / ".sweep.lock", "a")  # held for the whole sweep, taken before Dask starts
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        lock = open(out / ".sweep.lock", "w")  # held for the whole sweep
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise InputError(f"--out {out}: another sweep is running there") from None
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        raise InputError(f"--out {out}: folder in use by another sweep") from None
+    cluster = client = None
+    try:
+        if scheduler:
+            try:
+                client = Client(scheduler, timeout="30s")
+            except (ValueError, OSError, TimeoutError) as exc:
+                msg = f"--scheduler {scheduler}: cannot connect ({type(exc).__name__}: {exc})"
+                if created:  # a bad address writes nothing
+                    shutil.rmtree(out, ignore_errors=True)
+                raise InputError(msg.splitlines()[0]) from None
+        else:
+            import logging
+
+            n = workers or study["study"]["workers"]
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)  # fmt: skip
+            client = Client(cluster)
+        report = bool(study["study"]["report"])
         (out / "points").mkdir(exist_ok=True)
         table = ResultsTable(out / "results.csv", study["axes"])
         (out / "study.toml").write_text(study["text"])
@@ -306,9 +313,9 @@ def run_sweep(
             bar.update(1)
         bar.close()
     finally:
-        client.close()
+        if client is not None:
+            client.close()
         if cluster is not None:
             cluster.close()
-        if lock is not None:
-            lock.close()
+        lock.close()
     return counts

@@ -217,7 +217,7 @@ def test_position_bad_input_exit_2_and_no_output(aesop_allocation, tmp_path, cap
 @pytest.mark.parametrize(
     "name, text, match",
     [
-        ("summary.json", "[1, 2]", "no 'positioner'"),
+        ("summary.json", "[1, 2]", "not a JSON object"),
         ("summary.json", "{not json", "unreadable"),
         ("allocation.fits", "not a FITS file", "unreadable FITS"),
     ],
@@ -225,7 +225,7 @@ def test_position_bad_input_exit_2_and_no_output(aesop_allocation, tmp_path, cap
 def test_position_corrupt_allocation_files(aesop_allocation, tmp_path, capsys, name, text, match):
     broken = tmp_path / "broken"
     broken.mkdir()
-    for f in ("summary.json", "homes.fits", "allocation.fits"):
+    for f in ("summary.json", "homes.fits", "allocation.fits", "targets.fits"):
         (broken / f).write_bytes((aesop_allocation / f).read_bytes())
     (broken / name).write_text(text)
     args = ["position", "--allocation", str(broken), "--pass", "1", "--out", str(tmp_path / "o")]

@@ -128,7 +128,8 @@ def test_ctrl_c_keeps_finished_stages(tmp_path, monkeypatch, capsys):
     for name in ("allocation", "position-field"):
         assert (out / name / "stage.json").is_file()
     assert not (out / "check-field").exists()
-    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]  # no half-written stage
+    hidden = [p.name for p in out.iterdir() if p.name.startswith(".")]
+    assert hidden == [".run.lock"]  # the lock file, and no half-written stage
     monkeypatch.undo()
     assert main(["run", str(config), "--out", str(out), "--no-progress"]) == 0
     lines = _stage_lines(capsys.readouterr().out)
@@ -209,7 +210,7 @@ def test_real_ctrl_c_mid_stage(tmp_path):
     assert "interrupted" in stderr.strip().splitlines()[-1]
     assert (out / "allocation" / "stage.json").is_file()
     assert not (out / "position-patch").exists()
-    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".run.lock"]
     rerun = subprocess.run([*cmd, "--no-progress"], capture_output=True, text=True,
                            env=os.environ, timeout=600)  # fmt: skip
     assert rerun.returncode == 0, rerun.stderr
