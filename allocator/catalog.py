@@ -10,6 +10,7 @@ with Dec (north).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -120,7 +121,9 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
     if fmt is None:
         raise InputError(f"{path}: unknown catalogue format (use .fits, .ecsv or .csv)")
     try:
-        tab = Table.read(path, format=fmt)
+        with warnings.catch_warnings():  # a truncated file: the error below is the one line
+            warnings.simplefilter("ignore")
+            tab = Table.read(path, format=fmt)
     except Exception as exc:  # astropy raises many kinds; the user needs one line
         raise InputError(f"{path}: cannot read catalogue: {str(exc).splitlines()[0]}") from None
     cols = {c.upper(): c for c in tab.colnames}

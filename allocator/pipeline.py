@@ -107,8 +107,16 @@ def resolve_positioner(cfg: AllocationConfig) -> Positioner:
 def _estimate(cfg: AllocationConfig, pos: Positioner, homes: Homes, n_targets: int):
     lp = cfg.lp if cfg.lp is not None else cfg.exact or None
     if lp is None:  # the LP bound is computed on small fields unless asked
-        guess = estimate_allocation(pos.kind, pos.pitch_mm, pos.patrol_radius_mm, homes.n_spines,
-                                    homes.n_passes, n_targets, cfg.anneal.trials_per_sp, False)
+        guess = estimate_allocation(
+            pos.kind,
+            pos.pitch_mm,
+            pos.patrol_radius_mm,
+            homes.n_spines,
+            homes.n_passes,
+            n_targets,
+            cfg.anneal.trials_per_sp,
+            False,
+        )
         lp = guess.candidates <= LP_MAX_CANDIDATES
     return estimate_allocation(
         pos.kind, pos.pitch_mm, pos.patrol_radius_mm, homes.n_spines, homes.n_passes, n_targets,

@@ -70,8 +70,8 @@ def quiet():
 
 @dataclass(frozen=True)
 class Column:
-    """A column of a table artifact: its kind ('int', 'float', 'number', 'bool', 'str'), whether NaN is
-    allowed, and an inclusive range."""
+    """A column of a table artifact: its kind ('int', 'float', 'number', 'bool', 'str'),
+    whether NaN is allowed, and an inclusive range."""
 
     name: str
     kind: str

@@ -176,7 +176,8 @@ def check_out_dir(path: str, marker: str = "summary.json") -> Path:
     if out.exists():
         if not out.is_dir():
             raise InputError(f"--out {path} exists and is not a folder")
-        if any(out.iterdir()) and not (out / marker).is_file():
+        locks = {".run.lock", ".sweep.lock"}  # a lock file alone is an empty folder
+        if any(p.name not in locks for p in out.iterdir()) and not (out / marker).is_file():
             raise InputError(
                 f"--out {path} is a non-empty folder that holds no earlier run; "
                 "refusing to replace it"

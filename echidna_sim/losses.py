@@ -21,9 +21,9 @@ import numpy as np
 from allocator.errors import InputError
 from allocator.outputs import atomic_dir, package_versions
 
+from .artifacts import AllocationFolder, match_positioning, read_allocation, read_positioning
 from .optics import OpticsModel, sn_factor
 from .optics_preset import FOCUS_MODES, NOISE_REGIMES, load_optics_preset
-from .artifacts import AllocationFolder, match_positioning, read_allocation, read_positioning
 from .tilt_stats import CUBIC, cubic_fit, tilt_summary
 
 __all__ = ["LossesConfig", "run_losses", "write_losses", "summarise"]

@@ -1,6 +1,6 @@
-"""The report's figures, each drawn from a run's verified artifacts (``artifacts``) by matplotlib (Agg) and returned as
-PNG bytes: target maps, golf trajectories, envelope cones (paper Figure 3), the collision
-confusion matrix and the tilt histogram with its fit."""
+"""The report's figures, each drawn from a run's verified artifacts (``artifacts``) by
+matplotlib (Agg) and returned as PNG bytes: target maps, golf trajectories, envelope cones (paper
+Figure 3), the collision confusion matrix and the tilt histogram with its fit."""
 
 from __future__ import annotations
 

@@ -488,9 +488,5 @@ def format_verdict(v: dict) -> str:
         state = "allocation only, no collision check (the design has no spine model)"
     else:
         state = "no collisions" if v["collision_free"] else "COLLISIONS FOUND"
-    lines.append(
-        "verdict: "
-        + state
-        + (f"; report {v['report']}" if v.get("report") else "")
-    )
+    lines.append("verdict: " + state + (f"; report {v['report']}" if v.get("report") else ""))
     return "\n".join(lines)

@@ -247,7 +247,9 @@ class StageRunner:
                 artifact = read(new)
             except InputError as exc:
                 text = str(exc).replace(str(new), f"{name} (as written)")
-                raise SimulationError(f"stage {name} wrote outputs that do not verify: {text}")
+                raise SimulationError(
+                    f"stage {name} wrote outputs that do not verify: {text}"
+                ) from None
             record = {
                 "stage": name,
                 "hash": h,

@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from echidna_sim._segment_kernel import segment_distances
+from echidna_sim.artifacts import read_check
 from echidna_sim.cli import main as _cli
 from echidna_sim.shapes import FclSpine, SpineParts, spine_axes
 from echidna_sim.spine_model import load_spine_preset, spine_shape
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
         cli(["check", "--positioning", str(work / "pos"), "--allocation", str(work / "alloc"),
              "--out", str(work / f"check-{r}")])  # fmt: skip
         walls.append(time.perf_counter() - t0)
-    report = json.loads((work / "check-0" / "check.json").read_text())
+    report = read_check(work / "check-0").report
     out["field"] = {
         "spines": report["counts"]["spines"],
         "neighbour_pairs": report["counts"]["neighbour_pairs"],

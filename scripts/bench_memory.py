@@ -37,7 +37,8 @@ import json, resource, sys
 import numpy as np
 from allocator import AllocationConfig, AnnealSettings, build_homes, load_positioner
 from allocator.pipeline import estimate_resources, run_allocation
-geometry, field, density, passes, work = sys.argv[1], float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+geometry, work = sys.argv[1], sys.argv[5]
+field, density, passes = float(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
 catalog = "poisson"
 if density != 1:
     from astropy.table import Table
@@ -85,8 +86,10 @@ def main(argv=None) -> int:
               f"{r['est_candidates']:>9.3g}{r['pairs']:>10}{r['est_pairs']:>10.3g}"
               f"{r['peak_gb']:>10.3f}{r['est_gb']:>9.3f}{ratio:>9.2f}")  # fmt: skip
     inside = sum(0.5 <= q <= 2.0 for q in ratios)
-    print(f"estimate within 2x of the measured peak in {inside} of {len(ratios)} cases "
-          f"(ratios {min(ratios):.2f} to {max(ratios):.2f})")
+    print(
+        f"estimate within 2x of the measured peak in {inside} of {len(ratios)} cases "
+        f"(ratios {min(ratios):.2f} to {max(ratios):.2f})"
+    )
     return 0
 
 

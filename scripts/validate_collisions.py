@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from echidna_sim.artifacts import read_allocation, read_check
 from echidna_sim.cli import main as _cli
 
 
@@ -71,13 +72,11 @@ def clustered_catalog(path: Path, geometry: str, field_deg: float, passes: int, 
 
 def check(alloc: Path, pos: Path, out: Path) -> dict:
     cli(["check", "--positioning", str(pos), "--allocation", str(alloc), "--out", str(out)])
-    return json.loads((out / "check.json").read_text())
+    return read_check(out).report
 
 
 def closest_pair_region(alloc: Path) -> tuple[float, float, float]:
-    from astropy.table import Table
-
-    a = Table.read(alloc / "allocation.fits")
+    a = read_allocation(alloc).allocation
     a = a[a["PASS"] == 1]
     xy = np.stack([np.asarray(a["X_MM"]), np.asarray(a["Y_MM"])], 1)
     home = np.stack([np.asarray(a["HOME_X_MM"]), np.asarray(a["HOME_Y_MM"])], 1)

@@ -21,7 +21,7 @@ import pytest
 from astropy.table import Table
 
 from echidna_sim.cli import main
-from echidna_sim.run_folder import LOCK, RunFolder
+from echidna_sim.run_folder import RunFolder
 
 TINY = """
 [positioner]
@@ -247,7 +247,7 @@ def test_half_length_trajectories_are_rebuilt(base, tmp_path, capsys):
     with np.load(path) as z:
         assert "tip_xyz_mm" in z.files
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
-    assert rc == 0 and set(_stage_lines(text).values()) == {"up to date, skipped"}
+    assert rc == 0 and set(_stage_lines(text).values()) == {"up to date, skipped"}, text
 
 
 # --- 4-6. tracebacks, inconsistent folders, size guards ---------------------------------------
@@ -320,7 +320,7 @@ def test_max_memory_gb_is_the_users_limit(tmp_path, capsys):
         rc, _, err = _cli(argv + ["--max-memory-gb", bad, "--out", tmp_path / "x"], capsys)
         assert rc == 2 and "--max-memory-gb" in _one_error_line(err)
     config = tmp_path / "c.toml"
-    config.write_text(TINY.replace("trials_per_sp = 1e3", "trials_per_sp = 1e3\nmax_memory_gb = 0.01"))
+    config.write_text(TINY.replace("1e3", "1e3\nmax_memory_gb = 0.01"))
     rc, _, err = _cli(["run", config, "--out", tmp_path / "o", "--no-progress"], capsys)
     assert rc == 2 and "GiB" in _one_error_line(err)
 
@@ -328,10 +328,12 @@ def test_max_memory_gb_is_the_users_limit(tmp_path, capsys):
 def test_max_memory_gb_is_not_part_of_the_allocation_key(base, tmp_path, capsys):
     config, out = _copy(base, tmp_path)
     raised = tmp_path / "raised.toml"
-    raised.write_text(TINY.replace("trials_per_sp = 1e3", "trials_per_sp = 1e3\nmax_memory_gb = 64"))
+    raised.write_text(TINY.replace("1e3", "1e3\nmax_memory_gb = 64"))
     rc, text, _ = _cli(["run", raised, "--out", out, "--no-progress", "--max-memory-gb", "32"],
                        capsys)  # fmt: skip
-    assert rc == 0 and set(_stage_lines(text).values()) == {"up to date, skipped"}
+    lines = _stage_lines(text)
+    assert rc == 0 and lines.pop("report").startswith("done in")  # it shows the config as given
+    assert set(lines.values()) == {"up to date, skipped"}
 
 
 def _alloc_copy(alloc_dir, tmp_path):
