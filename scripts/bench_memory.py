@@ -29,7 +29,7 @@ CASES = [
     "desi-echidna:0.3:10",
     "desi-echidna:0.3:40",
     "desi-thetaphi:3:1",
-    "4most-aesop:1.5:1",
+    "4most-aesop:1:1",
 ]
 
 CHILD = r"""

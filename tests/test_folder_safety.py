@@ -7,7 +7,6 @@ output of a finished run; two runs into one folder.  All in-process on a tiny co
 
 import hashlib
 import json
-import os
 import re
 import shutil
 import subprocess
@@ -443,9 +442,11 @@ def test_a_failing_calibrate_leaves_no_temporary_and_does_not_name_it(tmp_path, 
     import tempfile
 
     before = {p.name for p in Path(tempfile.gettempdir()).glob("calibrate-*")}
-    rc, _, err = _cli(["calibrate", "--geometry", "desi-thetaphi", "--field-deg", "0.2",
+    rc, _, err = _cli(["calibrate", "--geometry", "desi-thetaphi", "--catalog", "poisson",
+                       "--field-deg", "0.2",
                        "--passes", "1", "--seed", "1", "--trials-per-sp", "1e3",
-                       "--error-fractions", "0.25", "--out", tmp_path / "c"], capsys)  # fmt: skip
+                       "--error-fractions", "0.25", "--no-progress", "--out", tmp_path / "c"],
+                      capsys)  # fmt: skip
     line = _one_error_line(err)
     assert rc == 2 and "calibrate-" not in line
     after = {p.name for p in Path(tempfile.gettempdir()).glob("calibrate-*")}
@@ -474,13 +475,25 @@ def test_a_second_sweep_errs_on_its_first_line(tmp_path):
 
 
 def test_stepsize_into_a_closed_pipe_is_quiet():
+    """The reader goes away before the first line (``| head -n 0``): no error, exit 0."""
     exe = Path(sys.executable).with_name("echidna-sim")
     proc = subprocess.run(
-        f"'{exe}' stepsize --spine aesop --cycles 4 | head -c 1", shell=True,
-        capture_output=True, text=True, timeout=300,
-        env=os.environ | {"PYTHONUNBUFFERED": "0"},
+        f"'{exe}' stepsize --spine aesop --cycles 4 | head -n 0; exit ${{PIPESTATUS[0]}}",
+        shell=True, executable="/bin/bash", capture_output=True, text=True, timeout=300,
     )  # fmt: skip
-    assert "Broken pipe" not in proc.stderr and "BrokenPipeError" not in proc.stderr, proc.stderr
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+
+
+def test_truncated_catalogue_is_exactly_one_line(tmp_path, capsys):
+    cat = tmp_path / "m.fits"
+    assert main(["mock", "--catalog", "desi-mock", "--geometry", "desi-echidna", "--field-deg",
+                 "0.3", "--out", str(cat)]) == 0  # fmt: skip
+    data = cat.read_bytes()
+    cat.write_bytes(data[: len(data) // 2])
+    rc, _, err = _cli(["allocate", "--geometry", "desi-echidna", "--catalog", cat, "--field-deg",
+                       "0.3", "--seed", "1", "--out", tmp_path / "x"], capsys)  # fmt: skip
+    assert rc == 2 and "m.fits" in _one_error_line(err) and "WARNING" not in err
+    assert not (tmp_path / "x").exists()
 
 
 # --- the content table: every artifact x every fault x every command that reads it ------------
@@ -659,3 +672,69 @@ def test_fault_injection_every_output_is_rebuilt_or_refused(base, tmp_path, caps
             elif rel == "report.html":
                 assert "report.html does not verify" in text, where
             shutil.rmtree(out)
+
+
+# the artifacts only `run` reads: a content fault with its digest re-recorded (so that only the
+# reader can catch it) is still rebuilt, and the reader names the file and column
+RUN_FAULTS = {
+    ("allocation", "candidates.fits"): {
+        "nan": (_col("TILT", np.nan), "TILT"),
+        "inf": (_col("TILT", np.inf), "TILT"),
+        "dtype": (_dtype("SPINE", float), "SPINE"),
+        "missing": (_drop("TARGETID"), "TARGETID"),
+        "rows": (("fits", lambda t: t[:-1]), "rows"),
+        "foreign id": (_col("PASS", 9), "PASS"),
+    },
+    ("check-field", "pairs.fits"): {
+        "nan": (_col("MIN_DISTANCE_MM", np.nan), "MIN_DISTANCE_MM"),
+        "inf": (_col("MIN_DISTANCE_MM", np.inf), "MIN_DISTANCE_MM"),
+        "dtype": (_dtype("SPINE_A", float), "SPINE_A"),
+        "missing": (_drop("ENVELOPE_CONFLICT"), "ENVELOPE_CONFLICT"),
+        "rows": (("fits", lambda t: t[:-1]), "rows"),
+        "foreign id": (_col("SPINE_B", 99999), "SPINE_B"),
+    },
+    ("losses", "losses.fits"): {
+        "nan": (_col("SN_LOSS", np.nan), "SN_LOSS"),
+        "inf": (_col("TILT_DEG", np.inf), "TILT_DEG"),
+        "dtype": (_dtype("PASS", float), "PASS"),
+        "missing": (_drop("SPEED_LOSS"), "SPEED_LOSS"),
+        "rows": (("fits", lambda t: t[:-1]), "rows"),
+        "foreign id": (_col("SPINE", 99999), "SPINE"),
+    },
+}  # fmt: skip
+
+
+def _rerecord(folder: Path) -> None:
+    """Make ``stage.json`` agree with the files as they are now (size and SHA-256)."""
+    rec_path = folder / "stage.json"
+    rec = json.loads(rec_path.read_text())
+    for name in rec["outputs"]:
+        data = (folder / name).read_bytes()
+        rec["outputs"][name] = {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+    rec_path.write_text(json.dumps(rec))
+
+
+@pytest.mark.parametrize(
+    "stage, fname, fault", [(*k, f) for k, faults in RUN_FAULTS.items() for f in faults]
+)
+def test_run_readers_catch_what_digests_cannot(base, tmp_path, capsys, stage, fname, fault):
+    from echidna_sim import artifacts
+
+    config, out = _copy(base, tmp_path)
+    how, column = RUN_FAULTS[(stage, fname)][fault]
+    _apply(out / stage / fname, how)
+    _rerecord(out / stage)
+    alloc = artifacts.read_allocation(out / "allocation") if stage != "allocation" else None
+    with pytest.raises(artifacts.InputError) as exc:
+        if stage == "allocation":
+            artifacts.read_allocation(out / stage, full=True)
+        elif stage == "losses":
+            artifacts.read_losses(out / stage, alloc)
+        else:
+            artifacts.read_check(out / stage, artifacts.read_positioning(out / "position-field"))
+    assert fname in str(exc.value) and column in str(exc.value), str(exc.value)
+    assert "\n" not in str(exc.value)
+    rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
+    assert rc == 0
+    assert f"stage {stage}: its outputs do not verify" in text, text
+    assert _stage_lines(text)[stage].startswith("done in")
