@@ -39,22 +39,18 @@ def run_run_command(args) -> int:
 
     from .run import format_verdict, preflight, run_pipeline
     from .run_config import load_run_config
-    from .run_folder import RunFolder
 
     limit = check_memory_limit(args.max_memory_gb)
     cfg = load_run_config(args.config)
     text = Path(args.config).read_text()
     plan = preflight(cfg, limit)  # the catalogue, the design, the memory: before any folder
     log = (lambda line: print(line, file=sys.stderr)) if args.json else print
-    folder = RunFolder(args.out)
     try:
-        with folder as out:
-            v = run_pipeline(cfg, out, progress=not args.no_progress, config_text=text,
-                             log=log, plan=plan, max_memory_gb=limit)  # fmt: skip
+        v = run_pipeline(cfg, args.out, progress=not args.no_progress, config_text=text,
+                         log=log, plan=plan, max_memory_gb=limit)  # fmt: skip
     except KeyboardInterrupt:
-        raise KeyboardInterrupt(
-            f"finished stages are kept in {folder.path}; rerun to resume"
-        ) from None
+        where = Path(args.out).resolve()
+        raise KeyboardInterrupt(f"finished stages are kept in {where}; rerun to resume") from None
     print(json.dumps(v, indent=2) if args.json else format_verdict(v))
     return 0 if v["collision_free"] else 1
 

@@ -25,6 +25,8 @@ stays finite for any sigma.  Everything is in radians.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.special import ive
 
@@ -39,11 +41,15 @@ def numerical_aperture(focal_ratio: float) -> float:
     return 1.0 / (2.0 * focal_ratio)
 
 
+@functools.cache
 def _cos_nodes(n: int):
-    """Nodes and weights in tau on [0, pi] for x = c - h cos(tau): absorbs sqrt-type ends."""
+    """Nodes and weights in tau on [0, pi] for x = c - h cos(tau): absorbs sqrt-type ends.
+    Cached (read-only): the nodes are an eigenvalue problem, and a loss table needs hundreds."""
     x, w = np.polynomial.legendre.leggauss(n)
     tau = 0.5 * np.pi * (x + 1.0)
-    return np.cos(tau), np.sin(tau) * 0.5 * np.pi * w
+    nodes, weights = np.cos(tau), np.sin(tau) * 0.5 * np.pi * w
+    nodes.flags.writeable = weights.flags.writeable = False
+    return nodes, weights
 
 
 def _cap_fraction(theta: float, phi, s0: float, s1: float, n: int = N_GAUSS):

@@ -271,12 +271,19 @@ def run_pipeline(
 ) -> dict:
     """Run (or resume) every stage of ``cfg`` under ``out``; returns the verdict.
 
-    The caller owns ``out`` (``run_folder.RunFolder``: its lock, its stale temporaries); ``plan``
-    is ``preflight``'s, made when none is given."""
+    ``plan`` is ``preflight``'s (made when none is given), before ``out`` is touched; then the
+    folder is owned through ``run_folder.RunFolder`` (locked, judged, and removed on a failure
+    only when this run made it and no stage finished)."""
+    from .run_folder import RunFolder
+
+    plan = plan or preflight(cfg, max_memory_gb)
+    with RunFolder(out) as folder:
+        return _run_stages(cfg, folder, plan, progress, config_text, report, log, max_memory_gb)
+
+
+def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, log, max_memory_gb):
     from tqdm import tqdm
 
-    out = Path(out)
-    plan = plan or preflight(cfg, max_memory_gb)
     limit = max_memory_gb if max_memory_gb is not None else cfg["allocate"].get("max_memory_gb")
     names = [n for n in plan.stages if report or n != "report"]
     bar = tqdm(total=len(names), desc="echidna-sim run", unit="stage", disable=not progress)
@@ -293,7 +300,6 @@ def run_pipeline(
     for name, why in plan.skipped.items():
         if report or name != "report":
             say(f"stage {name}: not run, {why}")
-    out.mkdir(parents=True, exist_ok=True)
     sweep_temporaries(out, list(STAGES), say)
     runner = StageRunner(out, done, say)
     record = json.dumps({"config": cfg, "stages": names, "skipped": plan.skipped}, indent=2,

@@ -132,11 +132,9 @@ def run_point(cfg: dict, folder: str, report: bool) -> dict:
     """One point (on a worker): the resumable pipeline, then its row of results."""
     from .artifacts import read_allocation
     from .run import run_pipeline
-    from .run_folder import RunFolder
 
     t0 = time.perf_counter()
-    with RunFolder(folder, flag="point folder") as out:
-        v = run_pipeline(cfg, out, progress=False, report=report, log=None)
+    v = run_pipeline(cfg, folder, progress=False, report=report, log=None)
     summary = read_allocation(Path(folder) / "allocation").summary
     fib = summary["yields"]["by_spine_type"]
     fibres = sum(t["fibres"] for t in fib.values())

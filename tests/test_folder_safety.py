@@ -649,29 +649,33 @@ def _outputs(out: Path) -> list[str]:
     return [f for f in files if not Path(f).name.startswith(".")]
 
 
-def test_fault_injection_every_output_is_rebuilt_or_refused(base, tmp_path, capsys):
+@pytest.mark.parametrize("mode", ["truncate", "zero", "flip"])
+def test_fault_injection_every_output_is_rebuilt_or_refused(base, tmp_path, capsys, mode):
     config, out0 = base
     files = _outputs(out0)
     assert len(files) >= 25, files  # seven stages' outputs and records, run.json, report.html
-    modes = ("truncate", "zero", "flip")
+    outcome = {"rebuilt": 0, "refused": 0}
     for k, rel in enumerate(files):
-        for mode in modes:
-            out = tmp_path / f"f{k}-{mode}"
-            shutil.copytree(out0, out)
-            bad = _corrupt(out / rel, mode)
-            rc, text, err = _cli(["run", config, "--out", out, "--no-progress"], capsys)
-            where = f"{rel} ({mode})"
-            if rc == 2:
-                _one_error_line(err)
-                continue
-            assert rc == 0, (where, err)
-            assert (out / rel).read_bytes() != bad, f"{where}: the corrupt file was believed"
-            stage = rel.split("/")[0]
-            if stage in STAGES:
-                assert _stage_lines(text)[stage] != "up to date, skipped", where
-            elif rel == "report.html":
-                assert "report.html does not verify" in text, where
-            shutil.rmtree(out)
+        out = tmp_path / f"f{k}"
+        shutil.copytree(out0, out)
+        bad = _corrupt(out / rel, mode)
+        rc, text, err = _cli(["run", config, "--out", out, "--no-progress"], capsys)
+        where = f"{rel} ({mode})"
+        if rc == 2:
+            _one_error_line(err)
+            outcome["refused"] += 1
+            continue
+        assert rc == 0, (where, err)
+        assert (out / rel).read_bytes() != bad, f"{where}: the corrupt file was believed"
+        stage = rel.split("/")[0]
+        if stage in STAGES:
+            assert _stage_lines(text)[stage] != "up to date, skipped", where
+        elif rel == "report.html":
+            assert "report.html does not verify" in text, where
+        outcome["rebuilt"] += 1
+        shutil.rmtree(out)
+    with capsys.disabled():
+        print(f"\n{mode}: {len(files)} files, {outcome}")
 
 
 # the artifacts only `run` reads: a content fault with its digest re-recorded (so that only the
