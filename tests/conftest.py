@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 import pytest
 
@@ -39,3 +41,8 @@ def small_run():
         anneal=AnnealSettings(trials_per_sp=2e4),
     )
     return run_allocation(cfg)
+
+
+def stage_lines(text: str) -> dict:
+    """``run``'s ``stage NAME: STATE`` lines -> {NAME: STATE} (the last line of each stage)."""
+    return dict(re.findall(r"^stage (\S+): (.*)$", text, re.M))

@@ -7,7 +7,6 @@ output of a finished run; two runs into one folder.  All in-process on a tiny co
 
 import hashlib
 import json
-import re
 import shutil
 import subprocess
 import sys
@@ -18,8 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from astropy.table import Table
+from conftest import stage_lines
 
 from echidna_sim.cli import main
+from echidna_sim.run import STAGES
 from echidna_sim.run_folder import RunFolder
 
 TINY = """
@@ -37,9 +38,6 @@ patch_spines = 1
 seed = 2
 max_iterations = 6
 """
-
-STAGES = ["allocation", "position-patch", "position-field", "check-patch", "check-field",
-          "losses", "report"]  # fmt: skip
 
 
 def _cli(argv, capsys):
@@ -65,10 +63,6 @@ def _snapshot(folder: Path) -> dict:
     }
 
 
-def _stage_lines(text):
-    return dict(re.findall(r"^stage (\S+): (.*)$", text, re.M))
-
-
 @pytest.fixture(scope="module")
 def base(tmp_path_factory):
     """A finished tiny run: (config path, folder)."""
@@ -92,7 +86,7 @@ def test_a_copied_finished_run_is_up_to_date(base, tmp_path, capsys):
     before = _snapshot(out)
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
     assert rc == 0
-    assert set(_stage_lines(text).values()) == {"up to date, skipped"}
+    assert set(stage_lines(text).values()) == {"up to date, skipped"}
     assert _snapshot(out) == before
 
 
@@ -124,7 +118,7 @@ def test_second_run_into_a_busy_folder_is_refused_and_the_first_completes(tmp_pa
     for name in STAGES:
         assert (out / name / "stage.json").is_file(), name
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
-    assert rc == 0 and set(_stage_lines(text).values()) == {"up to date, skipped"}
+    assert rc == 0 and set(stage_lines(text).values()) == {"up to date, skipped"}
 
 
 def test_a_held_lock_refuses_before_anything_is_touched(base, tmp_path, capsys):
@@ -142,7 +136,7 @@ def test_thetaphi_design_runs_what_applies(tmp_path, capsys):
     out = tmp_path / "tp"
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
     assert rc == 0, text
-    lines = _stage_lines(text)
+    lines = stage_lines(text)
     assert lines["allocation"].startswith("done in") and lines["report"].startswith("done in")
     for name in ("position-patch", "position-field", "check-patch", "check-field", "losses"):
         assert lines[name].startswith("not run, "), (name, lines[name])
@@ -150,7 +144,7 @@ def test_thetaphi_design_runs_what_applies(tmp_path, capsys):
     assert "verdict: allocation only, no collision check" in text
     assert (out / "allocation" / "stage.json").is_file() and (out / "report.html").is_file()
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
-    assert rc == 0 and _stage_lines(text)["allocation"] == "up to date, skipped"
+    assert rc == 0 and stage_lines(text)["allocation"] == "up to date, skipped"
 
 
 def test_a_later_failure_keeps_finished_stages(base, tmp_path, capsys, monkeypatch):
@@ -211,7 +205,7 @@ def test_bad_catalogue_into_a_finished_run_changes_nothing(base, tmp_path, capsy
     assert rc == 2 and "X_MM" in _one_error_line(err)
     assert _snapshot(out) == before
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
-    assert rc == 0 and set(_stage_lines(text).values()) == {"up to date, skipped"}
+    assert rc == 0 and set(stage_lines(text).values()) == {"up to date, skipped"}
 
 
 def test_bad_catalogue_into_a_new_folder_writes_nothing(tmp_path, capsys):
@@ -231,7 +225,7 @@ def test_emptied_allocation_is_rebuilt(base, tmp_path, capsys):
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
     assert rc == 0
     assert "stage allocation: allocation.fits does not verify" in text
-    assert _stage_lines(text)["allocation"].startswith("done in")
+    assert stage_lines(text)["allocation"].startswith("done in")
     Table.read(out / "allocation" / "allocation.fits")  # a real table again
 
 
@@ -246,7 +240,7 @@ def test_half_length_trajectories_are_rebuilt(base, tmp_path, capsys):
     with np.load(path) as z:
         assert "tip_xyz_mm" in z.files
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
-    assert rc == 0 and set(_stage_lines(text).values()) == {"up to date, skipped"}, text
+    assert rc == 0 and set(stage_lines(text).values()) == {"up to date, skipped"}, text
 
 
 # --- 4-6. tracebacks, inconsistent folders, size guards ---------------------------------------
@@ -330,7 +324,7 @@ def test_max_memory_gb_is_not_part_of_the_allocation_key(base, tmp_path, capsys)
     raised.write_text(TINY.replace("1e3", "1e3\nmax_memory_gb = 64"))
     rc, text, _ = _cli(["run", raised, "--out", out, "--no-progress", "--max-memory-gb", "32"],
                        capsys)  # fmt: skip
-    lines = _stage_lines(text)
+    lines = stage_lines(text)
     assert rc == 0 and lines.pop("report").startswith("done in")  # it shows the config as given
     assert set(lines.values()) == {"up to date, skipped"}
 
@@ -408,7 +402,7 @@ def test_stale_temporaries_are_swept_on_start(base, tmp_path, capsys):
     partial.mkdir()
     (partial / "work").write_text("resumable")
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
-    assert rc == 0 and set(_stage_lines(text).values()) == {"up to date, skipped"}
+    assert rc == 0 and set(stage_lines(text).values()) == {"up to date, skipped"}
     for path in stale:
         assert not path.exists(), path
     assert (partial / "work").read_text() == "resumable"
@@ -420,7 +414,7 @@ def test_an_interrupted_swap_is_completed(base, tmp_path, capsys):
     (out / "losses").rename(out / ".losses.new-999999")
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
     assert rc == 0 and "stage losses: completed by an interrupted run" in text
-    assert _stage_lines(text)["losses"] == "up to date, skipped"
+    assert stage_lines(text)["losses"] == "up to date, skipped"
 
 
 def test_a_symlinked_stage_is_replaced_without_leftovers(base, tmp_path, capsys):
@@ -432,7 +426,7 @@ def test_a_symlinked_stage_is_replaced_without_leftovers(base, tmp_path, capsys)
     changed = tmp_path / "focus.toml"
     changed.write_text(TINY + '\n[losses]\nfocus = "home"\n')
     rc, text, _ = _cli(["run", changed, "--out", out, "--no-progress"], capsys)
-    assert rc == 0 and _stage_lines(text)["losses"].startswith("done in")
+    assert rc == 0 and stage_lines(text)["losses"].startswith("done in")
     assert (out / "losses").is_dir() and not (out / "losses").is_symlink()
     assert not [p for p in out.iterdir() if p.name.startswith(".losses")]
     assert _snapshot(elsewhere) == before
@@ -669,7 +663,7 @@ def test_fault_injection_every_output_is_rebuilt_or_refused(base, tmp_path, caps
         assert (out / rel).read_bytes() != bad, f"{where}: the corrupt file was believed"
         stage = rel.split("/")[0]
         if stage in STAGES:
-            assert _stage_lines(text)[stage] != "up to date, skipped", where
+            assert stage_lines(text)[stage] != "up to date, skipped", where
         elif rel == "report.html":
             assert "report.html does not verify" in text, where
         outcome["rebuilt"] += 1
@@ -741,4 +735,4 @@ def test_run_readers_catch_what_digests_cannot(base, tmp_path, capsys, stage, fn
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
     assert rc == 0
     assert f"stage {stage}: its outputs do not verify" in text, text
-    assert _stage_lines(text)[stage].startswith("done in")
+    assert stage_lines(text)[stage].startswith("done in")

@@ -4,6 +4,7 @@ import json
 import re
 
 import pytest
+from conftest import stage_lines
 
 from echidna_sim.cli import main
 
@@ -34,10 +35,6 @@ STAGES = [
 ]
 
 
-def _stage_lines(text):
-    return dict(re.findall(r"^stage (\S+): (.*)$", text, re.M))
-
-
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
     """One small run, shared: the folder and what the first run printed."""
@@ -57,7 +54,7 @@ def finished(tmp_path_factory):
 def test_run_writes_every_stage_and_a_verdict(finished):
     config, out, rc, text = finished
     assert rc == 0, text
-    lines = _stage_lines(text)
+    lines = stage_lines(text)
     assert list(lines) == STAGES
     assert all(v.startswith("done in") for v in lines.values())
     for name in STAGES:
@@ -98,13 +95,13 @@ def test_rerun_skips_finished_stages_and_redoes_changed_ones(finished, capsys):
     config, out, rc, _ = finished
     before = (out / "allocation" / "allocation.fits").read_bytes()
     assert main(["run", str(config), "--out", str(out), "--no-progress"]) == 0
-    lines = _stage_lines(capsys.readouterr().out)
+    lines = stage_lines(capsys.readouterr().out)
     assert all(v == "up to date, skipped" for v in lines.values()), lines
     # a losses parameter changes: losses and the report run again, nothing upstream
     changed = out.parent / "changed.toml"
     changed.write_text(SMALL + '\n[losses]\nnoise = "source"\n')
     assert main(["run", str(changed), "--out", str(out), "--no-progress"]) == 0
-    lines = _stage_lines(capsys.readouterr().out)
+    lines = stage_lines(capsys.readouterr().out)
     redone = [k for k, v in lines.items() if v.startswith("done in")]
     assert redone == ["losses", "report"]
     assert (out / "allocation" / "allocation.fits").read_bytes() == before
@@ -132,7 +129,7 @@ def test_ctrl_c_keeps_finished_stages(tmp_path, monkeypatch, capsys):
     assert hidden == [".run.lock"]  # the lock file, and no half-written stage
     monkeypatch.undo()
     assert main(["run", str(config), "--out", str(out), "--no-progress"]) == 0
-    lines = _stage_lines(capsys.readouterr().out)
+    lines = stage_lines(capsys.readouterr().out)
     assert lines["allocation"] == "up to date, skipped"
     assert lines["position-field"] == "up to date, skipped"
     assert lines["check-field"].startswith("done in")
@@ -222,7 +219,7 @@ def test_stale_or_missing_outputs_are_not_trusted(finished, capsys):
     config, out, rc, _ = finished
     (out / "losses" / "losses.fits").unlink()
     assert main(["run", str(config), "--out", str(out), "--no-progress"]) == 0
-    lines = _stage_lines(capsys.readouterr().out)
+    lines = stage_lines(capsys.readouterr().out)
     assert lines["losses"].startswith("done in") and lines["allocation"].startswith("up to")
     assert (out / "losses" / "losses.fits").is_file()
     # without the field run, the old check-field folder must not count in the verdict
