@@ -200,6 +200,24 @@ class AllocationFolder:
         return np.stack([np.asarray(h["HOME_X_MM"])[rows], np.asarray(h["HOME_Y_MM"])[rows]], 1)
 
 
+def _number(path, obj, *keys, positive=False, optional=False):
+    """The finite number at ``obj[k1][k2]...`` (``optional``: None allowed)."""
+    v = obj
+    for k in keys:
+        v = v.get(k) if isinstance(v, dict) else None
+    if v is None and optional:
+        return None
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, int | float)
+        or not math.isfinite(v)
+        or (positive and v <= 0)
+    ):
+        kind = "a positive number" if positive else "a finite number"
+        _fail(path, f"{'.'.join(keys)} must be {kind}, got {v!r}")
+    return v
+
+
 def _int(summary_path, obj, *keys, lo=0):
     v = obj
     for k in keys:
@@ -225,6 +243,16 @@ def _summary(folder: Path) -> tuple[dict, int, int, int, int, int]:
     types = s["positioner"].get("spine_types")
     if not isinstance(types, list) or not types:
         _fail(path, "positioner.spine_types must be a non-empty list")
+    for key in ("pitch_mm", "patrol_radius_mm", "spine_length_mm", "move_error_fraction"):
+        _number(path, s, "positioner", key, positive=True)
+    if not isinstance(s["positioner"].get("name"), str) or not isinstance(
+        s["positioner"].get("kind"), str
+    ):
+        _fail(path, "positioner.name and positioner.kind must be strings")
+    _number(path, s, "yields", "total", "target_yield_pct", optional=True)
+    _number(path, s, "bounds", "upper_bound_target_yield_pct", optional=True)
+    for name in s["yields"].get("by_spine_type", {}):
+        _number(path, s, "yields", "by_spine_type", name, "fibre_yield_pct", optional=True)
     return s, n_spines, n_passes, n_targets, n_cands, made
 
 
@@ -391,8 +419,7 @@ def read_positioning(folder: str | Path) -> Positioning:
         length = float(report["spine_geometry"]["length_mm"])
     except (KeyError, TypeError, ValueError):
         _fail(jpath, "malformed spine_geometry")
-    if not (math.isfinite(length) and length > 0):
-        _fail(jpath, "spine_geometry.length_mm must be a positive number")
+    _number(jpath, report, "spine_geometry", "length_mm", positive=True)
     params = report["parameters"]
     if not isinstance(params, dict):
         _fail(jpath, "parameters must be a table")
@@ -401,6 +428,14 @@ def read_positioning(folder: str | Path) -> Positioning:
         _fail(jpath, f"parameters.pass must be a positive integer, got {p!r}")
     if params.get("backend") not in ("mujoco", "fast"):
         _fail(jpath, f"parameters.backend must be mujoco or fast, got {params.get('backend')!r}")
+    _number(jpath, report, "parameters", "golf", "tolerance_um", positive=True)
+    totals = report["totals"]
+    for key in ("allocated", "within_tolerance", "iterations_max"):
+        _int(jpath, report, "totals", key)
+    _number(jpath, report, "totals", "instrument_seconds")
+    if not isinstance(totals.get("final_error_um"), dict):
+        _fail(jpath, "totals.final_error_um must be a table")
+    _number(jpath, report, "totals", "final_error_um", "median", optional=True)
     spines = report["spines"]
     if not isinstance(spines, list) or not all(isinstance(x, dict) for x in spines):
         _fail(jpath, "spines must be a list of tables")
@@ -502,20 +537,24 @@ def match_positioning(alloc: AllocationFolder, pos: Positioning) -> int:
         )
     a = alloc.allocation
     sel = np.asarray(a["PASS"]) == p
-    target = {
-        int(s): (float(x), float(y))
-        for s, x, y in zip(a["SPINE"][sel], a["X_MM"][sel], a["Y_MM"][sel], strict=True)
-    }
-    for k, s in enumerate(pos.spine):
-        want = target.get(int(s))
-        got = pos.target[k]
-        if (want is None) != bool(np.isnan(got).all()) or (
-            want is not None and np.hypot(want[0] - got[0], want[1] - got[1]) > 1e-6
-        ):
-            raise InputError(
-                f"the positioning does not match allocation {folder}: spine {int(s)}'s target "
-                "differs"
-            )
+    spines = np.asarray(a["SPINE"], np.int64)[sel]
+    xy = np.stack([np.asarray(a["X_MM"])[sel], np.asarray(a["Y_MM"])[sel]], 1)
+    n = pos.spine.size
+    allocated, want = np.zeros(n, bool), np.full((n, 2), np.nan)
+    if spines.size:  # each positioned spine's allocated target in this pass, if any
+        order = np.argsort(spines)
+        k = np.clip(np.searchsorted(spines[order], pos.spine), 0, spines.size - 1)
+        allocated = spines[order][k] == pos.spine
+        want[allocated] = xy[order][k][allocated]
+    got = pos.target
+    has_target = ~np.isnan(got).all(axis=1)
+    off = np.hypot(*np.nan_to_num(want - got, nan=np.inf).T)
+    differs = (allocated != has_target) | (allocated & ~(off <= 1e-6))
+    if differs.any():
+        s = int(pos.spine[np.flatnonzero(differs)[0]])
+        raise InputError(
+            f"the positioning does not match allocation {folder}: spine {s}'s target differs"
+        )
     return p
 
 
@@ -548,6 +587,9 @@ def read_check(folder: str | Path, positioning: Positioning | None = None) -> Ch
     for key in ("collided_allowed_missed", "collided_forbidden", "safe_forbidden_conservative",
                 "safe_allowed"):  # fmt: skip
         _int(jpath, rep, "confusion", key)
+    if not isinstance(rep["min_clearance_mm"].get("all_pairs"), dict):
+        _fail(jpath, "min_clearance_mm.all_pairs must be a table")
+    _number(jpath, rep, "min_clearance_mm", "all_pairs", "min", optional=True)
     ppath = folder / "pairs.fits"
     pairs = read_table(ppath, PAIR_COLUMNS + (Column("COLLIDED", "bool"),),
                        rows=counts["neighbour_pairs"])  # fmt: skip

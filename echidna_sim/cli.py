@@ -1,12 +1,16 @@
 """The ``echidna-sim`` command line; ``main(argv)`` takes its arguments, so tests drive it.
 
 Bad input of any kind prints one line ``echidna-sim: error: ...`` and exits with code 2; a
-simulation that blows up prints ``echidna-sim: simulation failed: ...`` and exits with code 3.
+simulation that blows up prints ``echidna-sim: simulation failed: ...`` and exits with code 3, as
+does an internal error (one line; ``ECHIDNA_SIM_TRACEBACK=1`` shows the traceback).  Exit code 1
+means a collision was found, and nothing else.
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
+import os
 import sys
 from pathlib import Path
 
@@ -176,7 +180,14 @@ def check_out_dir(path: str, marker: str = "summary.json") -> Path:
     if out.exists():
         if not out.is_dir():
             raise InputError(f"--out {path} exists and is not a folder")
-        locks = {".run.lock", ".sweep.lock"}  # a lock file alone is an empty folder
+        locks = {".run.lock", ".sweep.lock"}  # a lock file alone is an empty folder, unless held
+        for name in locks & {p.name for p in out.iterdir()}:
+            with open(out / name, "a") as fh:
+                try:
+                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    raise InputError(f"--out {path}: folder in use by a run or sweep") from None
+                fcntl.flock(fh, fcntl.LOCK_UN)
         if any(p.name not in locks for p in out.iterdir()) and not (out / marker).is_file():
             raise InputError(
                 f"--out {path} is a non-empty folder that holds no earlier run; "
@@ -377,6 +388,15 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 3
+    except Exception as exc:  # a bug of ours: one line, and never 1 (the collision code)
+        if os.environ.get("ECHIDNA_SIM_TRACEBACK"):
+            raise
+        print(
+            f"echidna-sim: internal error: {type(exc).__name__}: {_one_line(exc)} (set "
+            "ECHIDNA_SIM_TRACEBACK=1 for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return 3
 
 
 def _one_line(exc: BaseException) -> str:
@@ -385,8 +405,6 @@ def _one_line(exc: BaseException) -> str:
 
 def _silence_stdout() -> None:
     """Point stdout at /dev/null so that the interpreter's final flush does not complain."""
-    import os
-
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())

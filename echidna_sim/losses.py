@@ -89,9 +89,14 @@ def _positioned(folder: str, alloc: AllocationFolder, alloc_pass, alloc_spine, a
 
 
 def _geometry(folder: Path, positioner: dict) -> tuple[float, float]:
-    where = folder / "summary.json"
     if positioner.get("kind") not in (None, "spine"):
         raise InputError(f"--allocation {folder}: not a tilting-spine design (no tilt losses)")
+    return tilt_geometry(positioner, folder / "summary.json")
+
+
+def tilt_geometry(positioner: dict, where) -> tuple[float, float]:
+    """(spine length, patrol radius) of a tilting-spine design, mm, if the optics model covers it
+    (patrol under 20% of the length); else a one-line ``InputError`` naming ``where``."""
     try:
         length_mm = float(positioner["spine_length_mm"])
         patrol_mm = float(positioner["patrol_radius_mm"])

@@ -340,11 +340,16 @@ def write_position(run: PositionRun, out: str | Path) -> None:
     r, sel = run.result, run.selection
     n = len(sel.spine)
     z = np.zeros((n, 1))
+    t, tip = r.t_s, r.tip_xyz_mm.astype(np.float64)
+    if t.size == 0:  # nothing moved (no spine allocated): one sample with every spine at rest
+        length = run.preset.geometry.spine_length_mm
+        t = np.zeros(1)
+        tip = np.hstack([sel.pivot_xy_mm, np.full((n, 1), length)])[None]
     with atomic_dir(out) as tmp:
         np.savez_compressed(
             tmp / "trajectories.npz",
-            t=r.t_s,
-            tip_xyz_mm=r.tip_xyz_mm.astype(np.float64),
+            t=t,
+            tip_xyz_mm=tip,
             pivot_xyz_mm=np.hstack([sel.pivot_xy_mm, z]),
             spine=sel.spine,
             target_xy_mm=sel.target_xy_mm,

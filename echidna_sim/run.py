@@ -22,7 +22,14 @@ from pathlib import Path
 from allocator.errors import InputError
 
 from . import artifacts
-from .stages import StageRunner, digest, file_digest, sweep_temporaries, write_text_atomic
+from .stages import (
+    STAGES,
+    StageRunner,
+    digest,
+    file_digest,
+    sweep_temporaries,
+    write_text_atomic,
+)
 
 __all__ = [
     "STAGES",
@@ -33,16 +40,6 @@ __all__ = [
     "verdict",
     "format_verdict",
 ]
-
-STAGES = (
-    "allocation",
-    "position-patch",
-    "position-field",
-    "check-patch",
-    "check-field",
-    "losses",
-    "report",
-)
 
 
 @dataclass(frozen=True)
@@ -89,6 +86,12 @@ def _design_gaps(cfg: dict) -> dict[str, str]:
         why = f"no spine model for design {pos.name!r} ({exc})"
         return {n: why for n in ("position-patch", "position-field", "check-patch",
                                  "check-field", "losses")}  # fmt: skip
+    from .losses import tilt_geometry
+
+    try:
+        tilt_geometry(pos.to_dict(), f"design {pos.name!r}")
+    except InputError as exc:
+        gaps["losses"] = f"no tilt losses ({exc})"
     from .fast_model import load_fast_model
 
     try:
@@ -109,11 +112,11 @@ def planned_stages(cfg: dict) -> list[str]:
 
 def preflight(cfg: dict, max_memory_gb: float | None = None) -> RunPlan:
     """Everything about ``cfg`` that can be known before a folder is touched: the catalogue's
-    content (read and checked), the stages the design supports, the allocation's memory against
-    ``max_memory_gb`` (else ``[allocate] max_memory_gb``, else the memory available)."""
+    content (read and checked), the stages the design supports, the allocation's memory
+    estimate (checked against the limit by ``run_pipeline`` when the allocation is to be built:
+    resuming a finished allocation needs no memory)."""
     from allocator.catalog import read_catalog
     from allocator.pipeline import MOCK_CATALOGS, estimate_resources, resolve_positioner
-    from allocator.resources import check_memory
 
     acfg = _allocation_config(cfg)
     n_targets = None
@@ -125,8 +128,6 @@ def preflight(cfg: dict, max_memory_gb: float | None = None) -> RunPlan:
         except InputError as exc:
             raise InputError(f"{where}: {exc}" if source not in str(exc) else str(exc)) from None
     estimate = estimate_resources(acfg, n_targets)
-    limit = max_memory_gb if max_memory_gb is not None else cfg["allocate"].get("max_memory_gb")
-    check_memory(estimate, limit)
     configured = _configured(cfg)
     gaps = _design_gaps(cfg)
     stages = planned_stages(cfg)
@@ -284,6 +285,8 @@ def run_pipeline(
 def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, log, max_memory_gb):
     from tqdm import tqdm
 
+    from allocator.resources import check_memory
+
     limit = max_memory_gb if max_memory_gb is not None else cfg["allocate"].get("max_memory_gb")
     names = [n for n in plan.stages if report or n != "report"]
     bar = tqdm(total=len(names), desc="echidna-sim run", unit="stage", disable=not progress)
@@ -302,16 +305,24 @@ def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, lo
             say(f"stage {name}: not run, {why}")
     sweep_temporaries(out, list(STAGES), say)
     runner = StageRunner(out, done, say)
+    alloc_inputs = _files({"catalogue": cfg["catalog"]["source"],
+                           "geometry": cfg["positioner"]["geometry"]})  # fmt: skip
+    alloc_params = _allocation_parameters(cfg)
+
+    def read_alloc(folder):
+        return artifacts.read_allocation(folder, full=True)
+
+    if plan.resources is not None and not runner.up_to_date(
+        "allocation", alloc_params, alloc_inputs, read_alloc
+    ):
+        check_memory(plan.resources, limit)  # before anything of the folder is changed
     record = json.dumps({"config": cfg, "stages": names, "skipped": plan.skipped}, indent=2,
                         default=str) + "\n"  # fmt: skip
     write_text_atomic(out / "run.json", record)
-    alloc_inputs = _files({"catalogue": cfg["catalog"]["source"],
-                           "geometry": cfg["positioner"]["geometry"]})  # fmt: skip
     try:
         a = runner.run(
-            "allocation", _allocation_parameters(cfg), alloc_inputs,
-            _write_allocation(cfg, progress, limit),
-            lambda f: artifacts.read_allocation(f, full=True),
+            "allocation", alloc_params, alloc_inputs,
+            _write_allocation(cfg, progress, limit), read_alloc,
         )  # fmt: skip
         positioned = {}
         for backend, name in (("mujoco", "position-patch"), ("fast", "position-field")):
@@ -350,7 +361,7 @@ def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, lo
             found = {n: r.artifact for n, r in runner.records.items()}
             rep = runner.run(
                 "report",
-                {"report": cfg["report"], "config_text": digest(config_text)},
+                {"report": cfg["report"], "config_text": _config_digest(config_text)},
                 inputs,
                 lambda folder: write_report(out, folder, cfg, config_text, found, names),
                 artifacts.read_report,
@@ -359,6 +370,19 @@ def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, lo
     finally:
         bar.close()
     return verdict(out, cfg, {n: r.artifact for n, r in runner.records.items()}, names)
+
+
+def _config_digest(config_text: str) -> str:
+    """The report's key for the configuration it shows as given: its TOML content (not its
+    layout or comments), less the memory limit, which is part of no stage's key."""
+    import tomllib
+
+    try:
+        raw = tomllib.loads(config_text)
+    except tomllib.TOMLDecodeError:  # not from a file (an API caller's text): as it is
+        return digest(config_text)
+    raw.get("allocate", {}).pop("max_memory_gb", None)
+    return digest(raw)
 
 
 def _read_matched_positioning(folder: Path, alloc) -> artifacts.Positioning:

@@ -14,17 +14,40 @@ so a killed run leaves nothing that blocks the next.
 from __future__ import annotations
 
 import fcntl
+import json
+import os
 import shutil
 from pathlib import Path
 
 from allocator.errors import InputError
 
-from .stages import RECORD
+from .artifacts import read_run_record
+from .stages import RECORD, STAGES
 
 __all__ = ["RunFolder", "LOCK", "MARKER"]
 
 LOCK = ".run.lock"
 MARKER = "run.json"
+
+
+def _holds_a_run(out: Path) -> bool:
+    """An earlier run's folder: a valid ``run.json``, or (``run.json`` damaged) a stage folder
+    with its own record."""
+
+    try:
+        read_run_record(out)
+        return True
+    except InputError:
+        if not (out / MARKER).exists():
+            return False
+    for name in STAGES:
+        try:
+            rec = json.loads((out / name / RECORD).read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            continue
+        if isinstance(rec, dict) and rec.get("stage") == name:
+            return True
+    return False
 
 
 class RunFolder:
@@ -46,6 +69,7 @@ class RunFolder:
             self.created = True
         except FileExistsError:
             pass
+        self._lock_made = not (out / LOCK).exists()
         try:
             self._lock = open(out / LOCK, "a")
             fcntl.flock(self._lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -58,8 +82,10 @@ class RunFolder:
             self._unlock()
             raise InputError(f"{self.flag} {given}: cannot lock the folder ({exc})") from None
         entries = [p for p in out.iterdir() if p.name != LOCK]
-        if entries and not (out / MARKER).is_file():
+        if entries and not _holds_a_run(out):
             self._unlock()
+            if self._lock_made:  # bad input leaves the user's folder as it was
+                (out / LOCK).unlink(missing_ok=True)
             raise InputError(
                 f"{self.flag} {given} is a non-empty folder that holds no earlier run; "
                 "refusing to replace it"
@@ -83,7 +109,14 @@ class RunFolder:
     def __exit__(self, exc_type, exc, tb):
         try:
             if exc_type is not None and self.created and not self.finished_stages():
-                shutil.rmtree(self.path, ignore_errors=True)  # a new folder, nothing finished
+                # a new folder, nothing finished: moved aside first, so that a run starting now
+                # makes a fresh folder rather than locking one that is being deleted
+                aside = self.path.with_name(f".{self.path.name}.removed-{os.getpid()}")
+                try:
+                    self.path.rename(aside)
+                except OSError:
+                    aside = self.path
+                shutil.rmtree(aside, ignore_errors=True)
         finally:
             self._unlock()
         return False

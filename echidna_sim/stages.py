@@ -38,6 +38,7 @@ from allocator.errors import InputError
 from .errors import SimulationError
 
 __all__ = [
+    "STAGES",
     "StageRecord",
     "StageRunner",
     "digest",
@@ -48,6 +49,16 @@ __all__ = [
 ]
 
 RECORD = "stage.json"
+# the stages of ``run``, in order (``run.py`` says what each does)
+STAGES = (
+    "allocation",
+    "position-patch",
+    "position-field",
+    "check-patch",
+    "check-field",
+    "losses",
+    "report",
+)
 PARTIAL = ".partial"
 _TEMP = re.compile(r"^\.(?P<name>.+?)\.(?P<kind>new|old|tmp)-(?P<pid>\d+)")
 
@@ -128,26 +139,30 @@ def sweep_temporaries(out: Path, names: list[str], log=None) -> None:
     swap was interrupted (no ``<name>`` folder, a record in ``.<name>.new-PID``) is moved into
     place instead.  ``<stage>/.partial/`` folders are kept."""
     own = set(names) | {"run.json", "report.html"}
+    entries = []
     for entry in sorted(out.iterdir()):
         m = _TEMP.match(entry.name)
-        if m is None:
-            continue
-        base = m.group("name").lstrip(".").split(".new-")[0]
-        if base not in own:
-            continue
-        final = out / base
-        if (
-            m.group("kind") == "new"
-            and not entry.name.startswith("..")
-            and base in names
-            and not final.exists()
-            and (entry / RECORD).is_file()
-        ):
-            entry.rename(final)
-            if log is not None:
-                log(f"stage {base}: completed by an interrupted run, moved into place")
-            continue
-        _remove(entry)
+        if m is not None and m.group("name").lstrip(".").split(".new-")[0] in own:
+            entries.append((entry, m.group("name").lstrip(".").split(".new-")[0], m.group("kind")))
+    # an interrupted swap: the complete new stage goes in, else the old one comes back
+    for wanted in ("new", "old"):
+        for entry, base, kind in entries:
+            final = out / base
+            if (
+                kind == wanted
+                and not entry.name.startswith("..")
+                and base in names
+                and entry.exists()
+                and not (final.exists() or final.is_symlink())
+                and (entry / RECORD).is_file()
+            ):
+                entry.rename(final)
+                if log is not None:
+                    state = "completed by" if kind == "new" else "kept from before"
+                    log(f"stage {base}: {state} an interrupted run, moved into place")
+    for entry, _, _ in entries:
+        if entry.exists() or entry.is_symlink():
+            _remove(entry)
     for name in names:  # a writer's own temporary inside a stage folder
         folder = out / name
         if folder.is_dir() and not folder.is_symlink():
@@ -177,6 +192,7 @@ class StageRunner:
     on_done: Callable[[StageRecord], None] | None = None
     log: Callable[[str], None] | None = None
     records: dict[str, StageRecord] = field(default_factory=dict)
+    _checked: dict = field(default_factory=dict, repr=False)
 
     def partial_dir(self, name: str) -> Path:
         """A folder for a stage's resumable partial results, kept across failed attempts."""
@@ -189,7 +205,8 @@ class StageRunner:
         (None, reason) -- reason None when there is simply nothing (or another key) there."""
         rec_path = folder / RECORD
         if not rec_path.is_file():
-            return None, None
+            exists = folder.exists() or folder.is_symlink()
+            return None, (f"{RECORD} is missing" if exists else None)
         try:
             old = json.loads(rec_path.read_text())
         except (OSError, ValueError, UnicodeDecodeError):
@@ -199,6 +216,13 @@ class StageRunner:
         outputs = old.get("outputs")
         if not isinstance(outputs, dict) or not outputs:
             return None, f"{RECORD} lists no output digests"
+        seconds = old.get("seconds")
+        if isinstance(seconds, bool) or not isinstance(seconds, int | float):
+            return None, f"{RECORD} has no run time"
+        present = {p.name for p in folder.iterdir() if p.is_file() and p.name != RECORD
+                   and not p.name.startswith(".")}  # fmt: skip
+        if present - set(outputs):
+            return None, f"{sorted(present - set(outputs))[0]} is not in {RECORD}"
         for fname, want in outputs.items():
             path = folder / fname
             if not path.is_file():
@@ -213,6 +237,19 @@ class StageRunner:
             return None, f"its outputs do not verify ({exc})"
         return artifact, None
 
+    @staticmethod
+    def key(name: str, parameters: dict, inputs: dict[str, str]) -> str:
+        return digest(
+            {"stage": name, "parameters": parameters, "inputs": inputs, "version": _version()}
+        )
+
+    def up_to_date(self, name, parameters, inputs, read) -> bool:
+        """Whether the stage would be skipped (its verification is kept for ``run``)."""
+        h = self.key(name, parameters, inputs)
+        result = self._verify(Path(self.out) / name, h, read)
+        self._checked[name] = (h, result)
+        return result[0] is not None
+
     def run(
         self,
         name: str,
@@ -225,10 +262,12 @@ class StageRunner:
         stage's validating reader (``artifacts``), which must accept them."""
         out = Path(self.out)
         folder = out / name
-        h = digest(
-            {"stage": name, "parameters": parameters, "inputs": inputs, "version": _version()}
-        )
-        artifact, reason = self._verify(folder, h, read)
+        h = self.key(name, parameters, inputs)
+        checked = self._checked.pop(name, None)
+        if checked is not None and checked[0] == h:
+            artifact, reason = checked[1]
+        else:
+            artifact, reason = self._verify(folder, h, read)
         if artifact is not None:
             old = json.loads((folder / RECORD).read_text())
             rec = StageRecord(name, h, folder, True, float(old.get("seconds", 0.0)),
@@ -239,6 +278,7 @@ class StageRunner:
         new = out / f".{name}.new-{os.getpid()}"
         _remove(new)
         t0 = time.perf_counter()
+        swapping = False
         try:
             write(new)
             seconds = time.perf_counter() - t0
@@ -260,9 +300,11 @@ class StageRunner:
                 "version": _version(),
             }
             write_text_atomic(new / RECORD, json.dumps(record, indent=2, default=str) + "\n")
+            swapping = True
             self._swap(new, folder)
         finally:
-            _remove(new)
+            if not swapping or folder.exists():  # mid-swap: the next start completes it
+                _remove(new)
         rec = StageRecord(name, h, folder, False, seconds, digest(outputs), artifact, reason)
         return self._done(rec)
 

@@ -324,9 +324,7 @@ def test_max_memory_gb_is_not_part_of_the_allocation_key(base, tmp_path, capsys)
     raised.write_text(TINY.replace("1e3", "1e3\nmax_memory_gb = 64"))
     rc, text, _ = _cli(["run", raised, "--out", out, "--no-progress", "--max-memory-gb", "32"],
                        capsys)  # fmt: skip
-    lines = stage_lines(text)
-    assert rc == 0 and lines.pop("report").startswith("done in")  # it shows the config as given
-    assert set(lines.values()) == {"up to date, skipped"}
+    assert rc == 0 and set(stage_lines(text).values()) == {"up to date, skipped"}
 
 
 def _alloc_copy(alloc_dir, tmp_path):
