@@ -186,7 +186,8 @@ def check_out_dir(path: str, marker: str = "summary.json") -> Path:
                 try:
                     fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except BlockingIOError:
-                    raise InputError(f"--out {path}: folder in use by a run or sweep") from None
+                    who = "sweep" if name == ".sweep.lock" else "run"
+                    raise InputError(f"--out {path}: folder in use by another {who}") from None
                 fcntl.flock(fh, fcntl.LOCK_UN)
         if any(p.name not in locks for p in out.iterdir()) and not (out / marker).is_file():
             raise InputError(

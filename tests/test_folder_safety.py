@@ -7,6 +7,7 @@ output of a finished run; two runs into one folder.  All in-process on a tiny co
 
 import hashlib
 import json
+import re
 import shutil
 import subprocess
 import sys
@@ -21,7 +22,7 @@ from conftest import stage_lines
 
 from echidna_sim.cli import main
 from echidna_sim.run import STAGES
-from echidna_sim.run_folder import RunFolder
+from echidna_sim.run_folder import LOCK, RunFolder
 
 TINY = """
 [positioner]
@@ -734,3 +735,89 @@ def test_run_readers_catch_what_digests_cannot(base, tmp_path, capsys, stage, fn
     assert rc == 0
     assert f"stage {stage}: its outputs do not verify" in text, text
     assert stage_lines(text)[stage].startswith("done in")
+
+
+# --- found by review: the edges of the promises above -----------------------------------------
+
+
+def test_an_interrupted_swap_keeps_the_old_stage(base, tmp_path, capsys):
+    """Killed after the old folder was moved aside and before the new one went in."""
+    config, out = _copy(base, tmp_path)
+    (out / "losses").rename(out / ".losses.old-999999")
+    rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
+    assert rc == 0 and "stage losses: kept from before an interrupted run" in text
+    assert stage_lines(text)["losses"] == "up to date, skipped"
+
+
+def test_a_design_beyond_the_optics_model_skips_losses(tmp_path, capsys):
+    preset = Path(__file__).parent.parent / "allocator" / "presets" / "desi-echidna.toml"
+    wide = tmp_path / "wide.toml"
+    wide.write_text(re.sub(r"(?m)^patrol_radius_mm = .*$", "patrol_radius_mm = 52.0",
+                           preset.read_text()))  # fmt: skip
+    config = tmp_path / "wide_run.toml"
+    config.write_text(TINY.replace('"desi-echidna"', f'"{wide}"'))
+    rc, text, _ = _cli(["run", config, "--out", tmp_path / "o", "--no-progress"], capsys)
+    assert rc == 0, text
+    line = stage_lines(text)["losses"]
+    assert line.startswith("not run, no tilt losses") and "20%" in line
+    assert not (tmp_path / "o" / "losses").exists()
+
+
+def test_resuming_needs_no_memory(base, tmp_path, capsys):
+    config, out = _copy(base, tmp_path)
+    rc, text, _ = _cli(["run", config, "--out", out, "--no-progress", "--max-memory-gb", "0.01"],
+                       capsys)  # fmt: skip
+    assert rc == 0 and set(stage_lines(text).values()) == {"up to date, skipped"}
+
+
+def test_a_folder_with_a_foreign_run_json_is_refused_untouched(base, tmp_path, capsys):
+    config, _ = base
+    out = tmp_path / "notes"
+    (out / "report").mkdir(parents=True)
+    (out / "run.json").write_text("my notes")
+    (out / "report" / "thesis.tex").write_text("\\documentclass{article}")
+    before = _snapshot(out)
+    rc, _, err = _cli(["run", config, "--out", out, "--no-progress"], capsys)
+    assert rc == 2 and "holds no earlier run" in _one_error_line(err)
+    assert _snapshot(out) == before and not (out / LOCK).exists()
+
+
+def test_a_record_without_run_time_is_rebuilt(base, tmp_path, capsys):
+    config, out = _copy(base, tmp_path)
+    rec = json.loads((out / "losses" / "stage.json").read_text())
+    rec["seconds"] = None
+    (out / "losses" / "stage.json").write_text(json.dumps(rec))
+    rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
+    assert rc == 0 and "stage losses: stage.json has no run time; rebuilding" in text
+
+
+def test_an_unrecorded_file_in_a_stage_is_rebuilt(base, tmp_path, capsys):
+    config, out = _copy(base, tmp_path)
+    (out / "check-field" / "extra.fits").write_bytes(b"x")
+    rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
+    assert rc == 0 and "stage check-field: extra.fits is not in stage.json" in text
+    assert not (out / "check-field" / "extra.fits").exists()
+
+
+def test_an_internal_error_is_one_line_and_exit_3(base, tmp_path, capsys, monkeypatch):
+    import echidna_sim.run as run
+
+    def bug(*a, **k):
+        raise TypeError("a bug")
+
+    monkeypatch.setattr(run, "verdict", bug)
+    config, out = _copy(base, tmp_path)
+    rc, _, err = _cli(["run", config, "--out", out, "--no-progress"], capsys)
+    lines = [s for s in err.splitlines() if s.strip()]
+    assert rc == 3 and len(lines) == 1 and "internal error: TypeError: a bug" in lines[0]
+
+
+def test_other_commands_refuse_a_locked_run_folder(tmp_path, capsys):
+    out = tmp_path / "busy"
+    out.mkdir()
+    with RunFolder(out):
+        rc, _, err = _cli(["allocate", "--geometry", "desi-echidna", "--catalog", "poisson",
+                           "--field-deg", "0.2", "--seed", "1", "--trials-per-sp", "1e3",
+                           "--no-progress", "--out", out], capsys)  # fmt: skip
+    assert rc == 2 and "folder in use by another run" in _one_error_line(err)
+    assert [p.name for p in out.iterdir()] == [LOCK]
