@@ -135,9 +135,10 @@ def _outputs(folder: Path) -> dict[str, dict]:
 def sweep_temporaries(out: Path, names: list[str], log=None) -> None:
     """Remove the stale temporaries of earlier runs in ``out`` (the caller holds its lock): the
     ``.<name>.new-PID`` / ``.old-PID`` / ``.tmp-PID`` entries of the stages, ``run.json`` and
-    ``report.html``, and the writers' own ``..<name>...`` folders.  A complete new stage whose
-    swap was interrupted (no ``<name>`` folder, a record in ``.<name>.new-PID``) is moved into
-    place instead.  ``<stage>/.partial/`` folders are kept."""
+    ``report.html``, and the writers' own ``..<name>...`` folders.  A swap that was interrupted
+    (no ``<name>`` folder) is completed instead: the complete new stage (a record in
+    ``.<name>.new-PID``) is moved into place, else the old one (``.<name>.old-PID``) is kept.
+    ``<stage>/.partial/`` folders are kept."""
     own = set(names) | {"run.json", "report.html"}
     entries = []
     for entry in sorted(out.iterdir()):
