@@ -1,0 +1,65 @@
+"""The golden data of the demo configuration (``models/run/demo.toml``): the columns and arrays
+of its ``allocation.fits``, both ``trajectories.npz`` and ``losses.fits`` (data, not file bytes,
+so that new header cards or keys do not count as a change of results).
+
+``python tests/golden_data.py --record`` re-records ``tests/golden/demo.npz`` from a fresh run;
+do it in a commit of its own that says why the results changed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+GOLDEN = Path(__file__).resolve().parent / "golden" / "demo.npz"
+CONFIG = ROOT / "models" / "run" / "demo.toml"
+
+ALLOCATION = ("PASS", "SPINE", "TARGETID", "X_MM", "Y_MM", "HOME_X_MM", "HOME_Y_MM", "TILT")
+TRAJECTORIES = ("t", "tip_xyz_mm", "spine", "target_xy_mm", "iteration_end_s")
+LOSSES = ("PASS", "SPINE", "TARGETID", "TILT", "TILT_DEG", "FRD_THROUGHPUT",
+          "DEFOCUS_THROUGHPUT", "SN_LOSS", "SPEED_LOSS")  # fmt: skip
+
+
+def demo_data(out: Path) -> dict[str, np.ndarray]:
+    """Run the demo configuration into ``out`` and collect its golden arrays (read through the
+    validating readers)."""
+    from echidna_sim import artifacts
+    from echidna_sim.cli import main
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        rc = main(["run", str(CONFIG), "--out", str(out), "--no-progress"])
+    if rc != 0:
+        raise RuntimeError(f"the demo run exited {rc}")
+    alloc = artifacts.read_allocation(out / "allocation")
+    data = {f"allocation/{c}": np.asarray(alloc.allocation[c]) for c in ALLOCATION}
+    for stage in ("position-patch", "position-field"):
+        pos = artifacts.read_positioning(out / stage)
+        data |= {f"{stage}/{k}": np.asarray(pos.arrays[k]) for k in TRAJECTORIES}
+    losses = artifacts.read_losses(out / "losses", alloc)
+    data |= {f"losses/{c}": np.asarray(losses.table[c]) for c in LOSSES}
+    return data
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--record", action="store_true", help="re-record tests/golden/demo.npz")
+    args = ap.parse_args(argv)
+    if not args.record:
+        ap.error("give --record to re-record the golden data")
+    with tempfile.TemporaryDirectory() as work:
+        data = demo_data(Path(work) / "demo")
+    GOLDEN.parent.mkdir(exist_ok=True)
+    np.savez_compressed(GOLDEN, **data)
+    print(f"{GOLDEN}: {len(data)} arrays, {GOLDEN.stat().st_size / 1e6:.2f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
