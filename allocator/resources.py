@@ -87,19 +87,44 @@ def estimate_allocation(
     return ResourceEstimate(spines, passes, int(targets), candidates, pairs, trials, memory / GIB)
 
 
+def _cgroup_headroom_bytes() -> float:
+    """What this process's memory cgroup still allows (limit less usage), or inf without one."""
+    for limit_path, usage_path in (
+        ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),  # cgroup v2
+        ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+         "/sys/fs/cgroup/memory/memory.usage_in_bytes"),  # v1
+    ):  # fmt: skip
+        try:
+            with open(limit_path) as fh:
+                text = fh.read().strip()
+            with open(usage_path) as fh:
+                usage = float(fh.read().strip())
+        except (OSError, ValueError):
+            continue
+        if text == "max" or float(text) >= 2.0**60:  # no limit set
+            return math.inf
+        return max(float(text) - usage, 0.0)
+    return math.inf
+
+
 def available_memory_gb() -> float:
-    """The memory available now (``MemAvailable``, else free pages), GiB."""
+    """The memory available now, GiB: ``MemAvailable`` (else free pages), and no more than the
+    memory cgroup (a container's or a batch job's limit) still allows."""
+    free = math.inf
     try:
         with open("/proc/meminfo") as fh:
             for line in fh:
                 if line.startswith("MemAvailable:"):
-                    return float(line.split()[1]) * 1024 / GIB
+                    free = float(line.split()[1]) * 1024
+                    break
     except OSError:
         pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / GIB
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - not a POSIX system
-        return math.inf
+    if free == math.inf:
+        try:
+            free = float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):  # pragma: no cover - not a POSIX system
+            pass
+    return min(free, _cgroup_headroom_bytes()) / GIB
 
 
 def check_memory(estimate: ResourceEstimate, max_memory_gb: float | None) -> None:
