@@ -43,7 +43,7 @@ def run_run_command(args) -> int:
     limit = check_memory_limit(args.max_memory_gb)
     cfg = load_run_config(args.config)
     text = Path(args.config).read_text()
-    plan = preflight(cfg, limit)  # the catalogue, the design, the memory: before any folder
+    plan = preflight(cfg)  # the catalogue, the design, the estimate: before any folder
     log = (lambda line: print(line, file=sys.stderr)) if args.json else print
     try:
         v = run_pipeline(cfg, args.out, progress=not args.no_progress, config_text=text,

@@ -103,14 +103,17 @@ def _design_gaps(cfg: dict) -> dict[str, str]:
 
 def planned_stages(cfg: dict) -> list[str]:
     """The stages that run: those configured that the design supports."""
-    gaps = _design_gaps(cfg)
-    names = [n for n in _configured(cfg) if n not in gaps]
+    return _supported(_configured(cfg), _design_gaps(cfg))
+
+
+def _supported(configured: list[str], gaps: dict) -> list[str]:
+    names = [n for n in configured if n not in gaps]
     if "losses" in names and not any(n.startswith("position-") for n in names):
         names.remove("losses")  # losses need a positioning's real tips
     return names
 
 
-def preflight(cfg: dict, max_memory_gb: float | None = None) -> RunPlan:
+def preflight(cfg: dict) -> RunPlan:
     """Everything about ``cfg`` that can be known before a folder is touched: the catalogue's
     content (read and checked), the stages the design supports, the allocation's memory
     estimate (checked against the limit by ``run_pipeline`` when the allocation is to be built:
@@ -130,7 +133,7 @@ def preflight(cfg: dict, max_memory_gb: float | None = None) -> RunPlan:
     estimate = estimate_resources(acfg, n_targets)
     configured = _configured(cfg)
     gaps = _design_gaps(cfg)
-    stages = planned_stages(cfg)
+    stages = _supported(configured, gaps)
     skipped = {n: gaps.get(n, "no positioning to take the tips from") for n in configured
                if n not in stages}  # fmt: skip
     return RunPlan(tuple(stages), skipped, estimate)
@@ -277,7 +280,7 @@ def run_pipeline(
     only when this run made it and no stage finished)."""
     from .run_folder import RunFolder
 
-    plan = plan or preflight(cfg, max_memory_gb)
+    plan = plan or preflight(cfg)
     with RunFolder(out) as folder:
         return _run_stages(cfg, folder, plan, progress, config_text, report, log, max_memory_gb)
 
