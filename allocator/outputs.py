@@ -19,7 +19,14 @@ import numpy as np
 
 from .pipeline import AllocationRun
 
-__all__ = ["write_allocation", "summary_dict", "SCHEMAS", "atomic_dir", "package_versions"]
+__all__ = [
+    "write_allocation",
+    "summary_dict",
+    "SCHEMAS",
+    "atomic_dir",
+    "remove_path",
+    "package_versions",
+]
 
 SCHEMAS = {
     "allocation.fits": [
@@ -59,10 +66,11 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def _remove(path: Path) -> None:
+def remove_path(path: Path) -> None:
+    """Remove a file, a folder, or a symbolic link (never what the link points to)."""
     if path.is_symlink() or path.is_file():
         path.unlink(missing_ok=True)
-    else:
+    elif path.is_dir():
         shutil.rmtree(path, ignore_errors=True)
 
 
@@ -80,7 +88,7 @@ class atomic_dir:
         for entry in self.final.parent.iterdir():
             m = pattern.match(entry.name)
             if m and int(m.group(2)) != os.getpid() and not _pid_alive(int(m.group(2))):
-                _remove(entry)
+                remove_path(entry)
 
     def __enter__(self) -> Path:
         self.final.parent.mkdir(parents=True, exist_ok=True)
@@ -95,10 +103,10 @@ class atomic_dir:
             return False
         if self.final.is_symlink() or self.final.exists():
             old = self.final.with_name(f".{self.final.name}.old-{os.getpid()}")
-            _remove(old)
+            remove_path(old)
             self.final.rename(old)
             self.tmp.rename(self.final)
-            _remove(old)
+            remove_path(old)
         else:
             self.tmp.rename(self.final)
         return False

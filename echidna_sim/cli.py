@@ -34,6 +34,7 @@ from .cli_physics import (
 )
 from .cli_run import add_run_parser, add_sweep_parser, run_run_command, run_sweep_command
 from .errors import SimulationError
+from .run_folder import LOCK, SWEEP_LOCK
 
 __all__ = ["main", "build_parser"]
 
@@ -180,14 +181,15 @@ def check_out_dir(path: str, marker: str = "summary.json") -> Path:
     if out.exists():
         if not out.is_dir():
             raise InputError(f"--out {path} exists and is not a folder")
-        locks = {".run.lock", ".sweep.lock"}  # a lock file alone is an empty folder, unless held
-        for name in locks & {p.name for p in out.iterdir()}:
+        locks = {LOCK: "run", SWEEP_LOCK: "sweep"}  # a lock file alone is an empty folder,
+        for name in locks.keys() & {p.name for p in out.iterdir()}:  # unless it is held
             with open(out / name, "a") as fh:
                 try:
                     fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
                 except BlockingIOError:
-                    who = "sweep" if name == ".sweep.lock" else "run"
-                    raise InputError(f"--out {path}: folder in use by another {who}") from None
+                    raise InputError(
+                        f"--out {path}: folder in use by another {locks[name]}"
+                    ) from None
                 fcntl.flock(fh, fcntl.LOCK_UN)
         if any(p.name not in locks for p in out.iterdir()) and not (out / marker).is_file():
             raise InputError(

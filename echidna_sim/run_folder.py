@@ -24,9 +24,10 @@ from allocator.errors import InputError
 from .artifacts import read_run_record
 from .stages import RECORD, STAGES
 
-__all__ = ["RunFolder", "LOCK", "MARKER"]
+__all__ = ["RunFolder", "LOCK", "SWEEP_LOCK", "MARKER"]
 
 LOCK = ".run.lock"
+SWEEP_LOCK = ".sweep.lock"  # ``sweep``'s, held for a whole study
 MARKER = "run.json"
 
 

@@ -12,8 +12,8 @@ removed).  So a stage record is never replaced before its new outputs are comple
 or an interrupt at any moment leaves the finished stage as it was (or, in the instant between the
 two renames, the complete new stage beside it, which the next start moves into place), and a
 later failure never removes a finished stage.  A stage that resumes work of its own inside the
-stage may keep it in ``OUT/<name>/.partial/`` (``StageRunner.partial_dir``), which the sweep of
-stale temporaries leaves alone.
+stage may keep it in ``OUT/<name>/.partial/`` (``PARTIAL``), which the sweep of stale
+temporaries leaves alone and a completed swap removes.
 
 The key holds the digests of the upstream stages' outputs, not only their parameters: a rebuilt
 upstream stage whose outputs differ rebuilds everything that read it.
@@ -26,7 +26,6 @@ import hashlib
 import json
 import os
 import re
-import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from importlib import metadata
 from pathlib import Path
 
 from allocator.errors import InputError
+from allocator.outputs import remove_path
 
 from .errors import SimulationError
 
@@ -117,13 +117,6 @@ def write_text_atomic(path: Path, text: str) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _remove(path: Path) -> None:
-    if path.is_symlink() or path.is_file():
-        path.unlink(missing_ok=True)
-    elif path.is_dir():
-        shutil.rmtree(path, ignore_errors=True)
-
-
 def _outputs(folder: Path) -> dict[str, dict]:
     return {
         p.name: {"bytes": p.stat().st_size, "sha256": file_digest(p)}
@@ -163,13 +156,7 @@ def sweep_temporaries(out: Path, names: list[str], log=None) -> None:
                     log(f"stage {base}: {state} an interrupted run, moved into place")
     for entry, _, _ in entries:
         if entry.exists() or entry.is_symlink():
-            _remove(entry)
-    for name in names:  # a writer's own temporary inside a stage folder
-        folder = out / name
-        if folder.is_dir() and not folder.is_symlink():
-            for entry in folder.iterdir():
-                if entry.name.startswith(".") and entry.name != PARTIAL:
-                    _remove(entry)
+            remove_path(entry)
 
 
 @dataclass
@@ -181,7 +168,6 @@ class StageRecord:
     seconds: float
     outputs_digest: str = ""
     artifact: object = None  # what the stage's reader returned
-    rebuilt_because: str | None = None
 
 
 @dataclass
@@ -194,12 +180,6 @@ class StageRunner:
     log: Callable[[str], None] | None = None
     records: dict[str, StageRecord] = field(default_factory=dict)
     _checked: dict = field(default_factory=dict, repr=False)
-
-    def partial_dir(self, name: str) -> Path:
-        """A folder for a stage's resumable partial results, kept across failed attempts."""
-        path = Path(self.out) / name / PARTIAL
-        path.mkdir(parents=True, exist_ok=True)
-        return path
 
     def _verify(self, folder: Path, h: str, read: Callable[[Path], object]):
         """(artifact, None) when the stage at ``folder`` is up to date and verifies, else
@@ -277,7 +257,7 @@ class StageRunner:
         if reason is not None and self.log is not None:
             self.log(f"stage {name}: {reason}; rebuilding")
         new = out / f".{name}.new-{os.getpid()}"
-        _remove(new)
+        remove_path(new)
         t0 = time.perf_counter()
         swapping = False
         try:
@@ -305,8 +285,8 @@ class StageRunner:
             self._swap(new, folder)
         finally:
             if not swapping or folder.exists():  # mid-swap: the next start completes it
-                _remove(new)
-        rec = StageRecord(name, h, folder, False, seconds, digest(outputs), artifact, reason)
+                remove_path(new)
+        rec = StageRecord(name, h, folder, False, seconds, digest(outputs), artifact)
         return self._done(rec)
 
     @staticmethod
@@ -314,13 +294,13 @@ class StageRunner:
         partial = folder / PARTIAL
         if folder.is_symlink() or folder.exists():
             old = folder.with_name(f".{folder.name}.old-{os.getpid()}")
-            _remove(old)
+            remove_path(old)
             folder.rename(old)
             new.rename(folder)
-            _remove(old)  # a symlinked stage: the link goes, what it pointed to stays
+            remove_path(old)  # a symlinked stage: the link goes, what it pointed to stays
         else:
             new.rename(folder)
-        _remove(partial)  # the stage is complete: its partial results are spent
+        remove_path(partial)  # the stage is complete: its partial results are spent
 
     def _done(self, rec: StageRecord) -> StageRecord:
         self.records[rec.name] = rec

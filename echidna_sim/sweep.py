@@ -35,6 +35,7 @@ from pathlib import Path
 from allocator.errors import InputError
 
 from .run_config import DEFAULTS, read_toml, validate_run_config
+from .run_folder import SWEEP_LOCK
 from .stages import digest
 
 __all__ = ["load_study", "run_point", "run_sweep", "RESULT_COLUMNS"]
@@ -257,7 +258,7 @@ def run_sweep(
         return counts
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
-    lock = open(out / ".sweep.lock", "a")  # held for the whole sweep, taken before Dask starts
+    lock = open(out / SWEEP_LOCK, "a")  # held for the whole sweep, taken before Dask starts
     try:
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
