@@ -1,4 +1,9 @@
-"""Positioner designs: the TOML presets shipped with the package, and users' own TOML files.
+"""Positioner designs: the instrument designs shipped with the package, and users' own TOML files.
+
+A design file (``designs/<name>.toml``, installed as ``allocator.designs``) describes one
+instrument: ``[lattice]`` and ``[allocator]`` are read here, ``[spine]`` for its length only;
+the spine, drive and optics sections are ``echidna_sim.design``'s.  A flat positioner TOML of the
+keys below (the format before designs) is still read.
 
 A design is a frozen dataclass that validates its own values. Every length is in mm on the focal
 plane; the plate scale converts sky angles to mm at the input/output boundary.
@@ -6,6 +11,8 @@ plane; the plate scale converts sky angles to mm at the input/output boundary.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -85,6 +92,7 @@ class Positioner:
     description: str = ""
     spine_types: tuple[SpineType, ...] = field(default=(SpineType("ALL", 1.0),))
     disabled: tuple[int, ...] = ()
+    digest: str = ""  # SHA-256 of the design file's bytes ("" when built from a dict)
 
     def __post_init__(self):
         where = f"positioner {self.name!r}"
@@ -152,23 +160,64 @@ class Positioner:
         return out
 
 
-_KEYS = set(Positioner.__dataclass_fields__) - {"name"}
+_KEYS = set(Positioner.__dataclass_fields__) - {"name", "digest"}
+DESIGNS = "allocator.designs"  # the package holding the shipped design files
+# Where each positioner key lives in a design file.
+LATTICE_KEYS = ("pitch_mm", "patrol_radius_mm", "plate_scale_mm_per_arcsec", "field_deg",
+                "dither", "type_layout", "spine_types")  # fmt: skip
+ALLOCATOR_KEYS = ("exclusion_mm", "body_clearance_mm", "passes", "move_error_fraction",
+                  "disabled")  # fmt: skip
+DESIGN_SECTIONS = ("lattice", "allocator", "spine", "drive", "optics")
 
 
 def preset_names() -> list[str]:
-    """Names of the presets shipped with the package."""
-    folder = resources.files("allocator") / "presets"
+    """Names of the designs shipped with the package."""
+    folder = resources.files(DESIGNS)
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
+def read_design_text(name_or_path: str | Path) -> tuple[str, str, str]:
+    """``(text, source, name)`` of a shipped design (by name) or a TOML file."""
+    return _read_source(str(name_or_path))
+
+
 def load_positioner(name_or_path: str | Path) -> Positioner:
-    """Load a preset by name, or a user's TOML file with the same keys."""
+    """Load a design by name, or a user's TOML file (a design, or a flat positioner file)."""
     text, source, name = _read_source(str(name_or_path))
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{source}: malformed TOML: {exc}") from None
-    return positioner_from_dict(raw, name=name, source=source)
+    flat = positioner_keys(raw, source) if is_design(raw) else raw
+    pos = positioner_from_dict(flat, name=name, source=source)
+    return dataclasses.replace(pos, digest=hashlib.sha256(text.encode()).hexdigest())
+
+
+def is_design(raw: dict) -> bool:
+    """A design file has sections; a flat positioner file has none of them."""
+    return any(isinstance(raw.get(s), dict) for s in DESIGN_SECTIONS)
+
+
+def positioner_keys(raw: dict, source: str) -> dict:
+    """The flat positioner keys of a design: ``[lattice]``, ``[allocator]``, the spine length."""
+    unknown = sorted(set(raw) - set(DESIGN_SECTIONS) - {"description", "kind"})
+    if unknown:
+        raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
+    flat = {k: raw[k] for k in ("description", "kind") if k in raw}
+    for section, keys in (("lattice", LATTICE_KEYS), ("allocator", ALLOCATOR_KEYS)):
+        got = raw.get(section, {})
+        if not isinstance(got, dict):
+            raise InputError(f"{source}: [{section}] must be a table")
+        bad = sorted(set(got) - set(keys))
+        if bad:
+            raise InputError(f"{source}: unknown key(s) in [{section}]: {', '.join(bad)}")
+        flat.update(got)
+    for section in ("spine", "drive", "optics"):
+        if section in raw and not isinstance(raw[section], dict):
+            raise InputError(f"{source}: [{section}] must be a table")
+    if "length_mm" in raw.get("spine", {}):
+        flat["spine_length_mm"] = raw["spine"]["length_mm"]
+    return flat
 
 
 def positioner_from_dict(raw: dict, name: str, source: str = "<dict>") -> Positioner:
@@ -237,5 +286,5 @@ def _read_source(name_or_path: str) -> tuple[str, str, str]:
         raise InputError(
             f"unknown positioner preset {name_or_path!r}; known: {', '.join(preset_names())}"
         )
-    text = (resources.files("allocator") / "presets" / f"{name_or_path}.toml").read_text()
+    text = (resources.files(DESIGNS) / f"{name_or_path}.toml").read_text()
     return text, f"preset {name_or_path}", name_or_path

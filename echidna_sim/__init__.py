@@ -12,6 +12,8 @@ from importlib import import_module
 
 __all__ = [
     "main",
+    "Design",
+    "load_design",
     "SimulationError",
     "SpinePreset",
     "load_spine_preset",
@@ -32,28 +34,30 @@ __all__ = [
 ]
 
 _WHERE = {
+    "Design": "design",
+    "load_design": "design",
     "SimulationError": "errors",
-    "SpinePreset": "spine_model",
-    "load_spine_preset": "spine_model",
-    "spine_shape": "spine_model",
-    "FieldSim": "field",
-    "sample_spine_params": "nonideal",
-    "measure_step": "stepsize",
-    "GolfSettings": "golf",
-    "run_golf": "golf",
-    "FastBackend": "fast_model",
-    "run_patch": "patch",
-    "OpticsPreset": "optics_preset",
-    "load_optics_preset": "optics_preset",
-    "OpticsModel": "optics",
-    "frd_throughput": "frd",
-    "aperture_throughput": "aperture",
-    "run_losses": "losses",
+    "SpinePreset": "physics.spine_model",
+    "load_spine_preset": "design",
+    "spine_shape": "physics.spine_model",
+    "FieldSim": "physics.field",
+    "sample_spine_params": "physics.nonideal",
+    "measure_step": "physics.stepsize",
+    "GolfSettings": "physics.golf",
+    "run_golf": "physics.golf",
+    "FastBackend": "physics.fast_model",
+    "run_patch": "physics.patch",
+    "OpticsPreset": "optics.preset",
+    "load_optics_preset": "design",
+    "OpticsModel": "optics.model",
+    "frd_throughput": "optics.frd",
+    "aperture_throughput": "optics.aperture",
+    "run_losses": "optics.losses",
 }
 
 
 def main(argv=None):
-    from .cli import main as _main
+    from echidna_sim.cli import main as _main
 
     return _main(argv)
 

@@ -22,11 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from echidna_sim._segment_kernel import segment_distances
 from echidna_sim.artifacts import read_check
 from echidna_sim.cli import main as _cli
-from echidna_sim.shapes import FclSpine, SpineParts, spine_axes
-from echidna_sim.spine_model import load_spine_preset, spine_shape
+from echidna_sim.collide._segment_kernel import segment_distances
+from echidna_sim.collide.shapes import FclSpine, SpineParts, spine_axes
+from echidna_sim.design import load_spine_preset
+from echidna_sim.physics.spine_model import spine_shape
 
 
 def cli(args: list[str]) -> int:

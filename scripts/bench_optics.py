@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from echidna_sim.optics import OpticsModel
-from echidna_sim.optics_mc import mc_frd_throughput
-from echidna_sim.optics_preset import load_optics_preset
+from echidna_sim.design import load_optics_preset
+from echidna_sim.optics.mc import mc_frd_throughput
+from echidna_sim.optics.model import OpticsModel
 
 
 def median_time(fn, repeats=7):
@@ -56,7 +56,7 @@ def main(argv=None) -> int:
     )
     print(f"Monte Carlo FRD rays: {n / t / 1e6:.2f} M rays/s")
     if args.allocation:
-        from echidna_sim.losses import LossesConfig, run_losses
+        from echidna_sim.optics.losses import LossesConfig, run_losses
 
         cfg = LossesConfig(allocation=args.allocation)
         res = run_losses(cfg)

@@ -21,10 +21,10 @@ import time
 
 import numpy as np
 
-from echidna_sim.field import FieldSim
-from echidna_sim.nonideal import sample_spine_params
-from echidna_sim.patch import hex_patch_mm, run_patch
-from echidna_sim.spine_model import load_spine_preset
+from echidna_sim.design import load_spine_preset
+from echidna_sim.physics.field import FieldSim
+from echidna_sim.physics.nonideal import sample_spine_params
+from echidna_sim.physics.patch import hex_patch_mm, run_patch
 
 
 def mujoco_rtf(preset, n: int, cycles: int, islands: bool, seed: int) -> dict:

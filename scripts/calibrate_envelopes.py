@@ -4,8 +4,8 @@ the fitted spread and twice it, two- and three-axis drives.
     python scripts/calibrate_envelopes.py [--geometry desi-echidna] [--field-deg 0.6]
         [--passes 3] [--out calibration-out]
 
-Runs ``echidna-sim calibrate`` (``echidna_sim.calibrate``) and prints its table: for every e,
-the yield of an allocation with those envelopes, and over the passes of one permissive
+Runs ``echidna-sim calibrate`` (``echidna_sim.collide.calibrate``) and prints its table: for
+every e, the yield of an allocation with those envelopes, and over the passes of one permissive
 allocation (e = 0.05) positioned with the fast model, the collisions the envelopes of e missed,
 the collisions they forbade, and the safe pairs they forbade (conservatism); then the smallest
 safe e with its 95% bound on the miss rate.  ``calibration.png`` is the trade-off plot.

@@ -6,8 +6,8 @@ Writes (or updates the fit at that zenith and for those preset values in)
 ``models/echidna_spine/fast/<preset>.json``; ``--axes 3`` fits the preset with a three-axis drive
 as a variant beside the two-axis one.  The
 fit measures every spine's step vectors at home and at two offsets on a MuJoCo field with the
-preset's non-idealities (``echidna_sim.fast_model.fit_from_mujoco``).  The seed used here must
-differ from the seeds of the held-out MuJoCo runs the tests compare against.
+preset's non-idealities (``echidna_sim.physics.fast_model.fit_from_mujoco``).  The seed used
+here must differ from the seeds of the held-out MuJoCo runs the tests compare against.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ import tempfile
 
 import numpy as np
 
-from echidna_sim.fast_model import FORMAT, fast_model_path, fit_from_mujoco
-from echidna_sim.spine_model import load_spine_preset
+from echidna_sim.design import load_spine_preset
+from echidna_sim.physics.fast_model import FORMAT, fast_model_path, fit_from_mujoco
 
 
 def main() -> None:

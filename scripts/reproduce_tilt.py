@@ -8,7 +8,7 @@ tilt term, the paper's (1 - t^2) weights acting on the merit a fibre holds ('dwe
 reading) and the same weights also ranking a parked fibre's choice ('greedy'); 4MOST Echidna with
 the weaker (1 - t^2 / 2) weights, LR and HR.  For each: the yield and its cost, mean / rms /
 median tilt, the fit of n(t) = 4t(1 - t^2), the rms defocus, the S/N and survey-speed losses
-(``echidna_sim.losses``), and the figures ``tilt_desi.png`` and ``tilt_4most.png`` (tilt
+(``echidna_sim.optics.losses``), and the figures ``tilt_desi.png`` and ``tilt_4most.png`` (tilt
 histograms in units of the pitch with the cubic, as the paper's Figure 6).  Writes
 ``tilt_results.json`` and ``tilt_results.ecsv`` in --out.
 """
@@ -27,10 +27,10 @@ import numpy as np
 
 from allocator import AllocationConfig, AnnealSettings, MeritModel, run_allocation
 from allocator.outputs import write_allocation
-from echidna_sim.losses import LossesConfig, run_losses
-from echidna_sim.optics import optics_table
-from echidna_sim.optics_preset import load_optics_preset
-from echidna_sim.tilt_stats import CUBIC, cubic_pdf
+from echidna_sim.design import load_optics_preset
+from echidna_sim.optics.losses import LossesConfig, run_losses
+from echidna_sim.optics.model import optics_table
+from echidna_sim.optics.tilt_stats import CUBIC, cubic_pdf
 
 PAPER = {
     "rms_tilt": 0.577,

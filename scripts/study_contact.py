@@ -14,11 +14,11 @@ import sys
 
 import numpy as np
 
-import echidna_sim.spine_model as spine_model
-from echidna_sim.field import FieldSim
-from echidna_sim.nonideal import ideal_spine_params
-from echidna_sim.spine_model import load_spine_preset
-from echidna_sim.stepsize import measure_step
+import echidna_sim.physics.spine_model as spine_model
+from echidna_sim.design import load_spine_preset
+from echidna_sim.physics.field import FieldSim
+from echidna_sim.physics.nonideal import ideal_spine_params
+from echidna_sim.physics.stepsize import measure_step
 
 
 def coulomb_table() -> None:

@@ -16,9 +16,9 @@ import sys
 
 import numpy as np
 
-from echidna_sim.optics import OpticsModel
-from echidna_sim.optics_mc import mc_aperture_throughput, mc_frd_throughput
-from echidna_sim.optics_preset import load_optics_preset, optics_preset_names
+from echidna_sim.design import load_optics_preset, optics_preset_names
+from echidna_sim.optics.mc import mc_aperture_throughput, mc_frd_throughput
+from echidna_sim.optics.model import OpticsModel
 
 
 def main(argv=None) -> int:

@@ -21,9 +21,9 @@ import sys
 import numpy as np
 from scipy.stats import ks_2samp
 
-from echidna_sim.golf import GolfSettings
-from echidna_sim.patch import run_patch
-from echidna_sim.spine_model import load_spine_preset
+from echidna_sim.design import load_spine_preset
+from echidna_sim.physics.golf import GolfSettings
+from echidna_sim.physics.patch import run_patch
 
 
 def summary(run, e: float, step_um: float) -> dict:

@@ -209,7 +209,7 @@ def test_invariant_check_can_fail():
 def test_dwell_reading_gives_the_papers_tilt_distribution():
     """(1 - t^2) weights, 'dwell': rms tilt near the paper's 0.577 and n(t) near 4t(1 - t^2)
     (the full 3 x 3 deg field: 0.560, scripts/reproduce_tilt.py)."""
-    from echidna_sim.tilt_stats import cubic_fit
+    from echidna_sim.optics.tilt_stats import cubic_fit
 
     merit = MeritModel(tilt_weight="quadratic", tilt_reading="dwell")
     *_, cands, _, prob = _problem("desi-echidna", 0.7, 5, seed=2, merit=merit)

@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 from conftest import segment_distance as reference_distance
 
-from echidna_sim._segment_kernel import segment_distance, segment_distances
 from echidna_sim.cli import main
-from echidna_sim.collisions import check_trajectories, neighbour_pairs
-from echidna_sim.shapes import FclSpine, SpineParts, rotation_z_to, spine_axes
-from echidna_sim.spine_model import load_spine_preset, spine_shape
+from echidna_sim.collide._segment_kernel import segment_distance, segment_distances
+from echidna_sim.collide.collisions import check_trajectories, neighbour_pairs
+from echidna_sim.collide.shapes import FclSpine, SpineParts, rotation_z_to, spine_axes
+from echidna_sim.design import load_spine_preset
+from echidna_sim.physics.spine_model import spine_shape
 
 
 @pytest.fixture(scope="module")
@@ -287,7 +288,7 @@ def test_pruned_part_pairs_cannot_meet(parts):
 
 
 def test_contact_iterations_map_times_to_moves():
-    from echidna_sim.check import contact_iterations
+    from echidna_sim.collide.check import contact_iterations
 
     ends = np.array([10.0, 20.0, 30.0])
     got = contact_iterations(

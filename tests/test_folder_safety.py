@@ -21,8 +21,8 @@ from astropy.table import Table
 from conftest import stage_lines
 
 from echidna_sim.cli import main
-from echidna_sim.run import STAGES
-from echidna_sim.run_folder import LOCK, RunFolder
+from echidna_sim.pipeline.run import STAGES
+from echidna_sim.pipeline.run_folder import LOCK, RunFolder
 
 TINY = """
 [positioner]
@@ -154,7 +154,7 @@ def test_a_later_failure_keeps_finished_stages(base, tmp_path, capsys, monkeypat
     changed = tmp_path / "changed.toml"
     changed.write_text(TINY + "\n[check]\nresolution_um = 2.0\n")
     before = _snapshot(out / "allocation")
-    import echidna_sim.check as check
+    import echidna_sim.collide.check as check
 
     def broken(cfg):
         raise check.InputError("no envelope constraints (simulated)")
@@ -800,7 +800,7 @@ def test_an_unrecorded_file_in_a_stage_is_rebuilt(base, tmp_path, capsys):
 
 
 def test_an_internal_error_is_one_line_and_exit_3(base, tmp_path, capsys, monkeypatch):
-    import echidna_sim.run as run
+    import echidna_sim.pipeline.run as run
 
     def bug(*a, **k):
         raise TypeError("a bug")

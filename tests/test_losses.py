@@ -8,8 +8,8 @@ import pytest
 from astropy.table import Table
 
 from echidna_sim.cli import main
-from echidna_sim.frd import frd_throughput
-from echidna_sim.optics_preset import load_optics_preset
+from echidna_sim.design import load_optics_preset
+from echidna_sim.optics.frd import frd_throughput
 
 
 @pytest.fixture(scope="module")

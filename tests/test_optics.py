@@ -7,12 +7,12 @@ import pytest
 from scipy import integrate, stats
 
 from allocator import InputError
-from echidna_sim.aperture import aperture_throughput, moffat_alpha, moffat_offset_enclosed
-from echidna_sim.frd import frd_throughput, ring_fraction_within
-from echidna_sim.optics import OpticsModel, cubic_tilt_nodes, sn_factor
-from echidna_sim.optics_mc import mc_aperture_throughput, mc_frd_throughput
-from echidna_sim.optics_preset import load_optics_preset, optics_preset_names
-from echidna_sim.tilt_stats import CUBIC, cubic_fit
+from echidna_sim.design import load_optics_preset, optics_preset_names
+from echidna_sim.optics.aperture import aperture_throughput, moffat_alpha, moffat_offset_enclosed
+from echidna_sim.optics.frd import frd_throughput, ring_fraction_within
+from echidna_sim.optics.mc import mc_aperture_throughput, mc_frd_throughput
+from echidna_sim.optics.model import OpticsModel, cubic_tilt_nodes, sn_factor
+from echidna_sim.optics.tilt_stats import CUBIC, cubic_fit
 
 DESI = load_optics_preset("desi")
 FOURMOST = load_optics_preset("4most")

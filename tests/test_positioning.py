@@ -8,12 +8,12 @@ import pytest
 from scipy.stats import ks_2samp
 
 from echidna_sim.cli import main
-from echidna_sim.field import FieldSim, SimulationError, interleave
-from echidna_sim.golf import GolfSettings, run_golf
-from echidna_sim.nonideal import sample_spine_params
-from echidna_sim.patch import hex_patch_mm, run_patch
-from echidna_sim.spine_model import load_spine_preset
-from echidna_sim.stepsize import nominal_step_matrix
+from echidna_sim.design import load_spine_preset
+from echidna_sim.physics.field import FieldSim, SimulationError, interleave
+from echidna_sim.physics.golf import GolfSettings, run_golf
+from echidna_sim.physics.nonideal import sample_spine_params
+from echidna_sim.physics.patch import hex_patch_mm, run_patch
+from echidna_sim.physics.stepsize import nominal_step_matrix
 
 HELD_OUT_SEED = 202  # the fast model was fitted with seed 7 (scripts/fit_fast_model.py)
 
@@ -264,7 +264,7 @@ def test_three_axis_drive_positions(aesop):
 
 def test_fast_model_refuses_a_preset_it_was_not_fitted_for(aesop):
     from allocator import InputError
-    from echidna_sim.fast_model import load_fast_model
+    from echidna_sim.physics.fast_model import load_fast_model
 
     with pytest.raises(InputError, match="fit_fast_model.py"):
         load_fast_model(aesop.replace("contact", friction=0.3), 0.0)

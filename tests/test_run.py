@@ -113,7 +113,7 @@ def test_ctrl_c_keeps_finished_stages(tmp_path, monkeypatch, capsys):
     config = tmp_path / "run.toml"
     config.write_text(SMALL.replace("patch_spines = 4", "patch_spines = 0"))
     out = tmp_path / "out"
-    import echidna_sim.check as check
+    import echidna_sim.collide.check as check
 
     def interrupted(cfg):
         raise KeyboardInterrupt

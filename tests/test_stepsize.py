@@ -8,17 +8,12 @@ import pytest
 
 from allocator import InputError
 from echidna_sim.cli import main
-from echidna_sim.field import FieldSim
-from echidna_sim.nonideal import ideal_spine_params
-from echidna_sim.spine_model import (
-    load_spine_preset,
-    models_dir,
-    preset_from_dict,
-    spine_preset_names,
-    spine_shape,
-    spine_spec,
-)
-from echidna_sim.stepsize import measure_step
+from echidna_sim.data import models_dir
+from echidna_sim.design import load_spine_preset, spine_preset_names
+from echidna_sim.physics.field import FieldSim
+from echidna_sim.physics.nonideal import ideal_spine_params
+from echidna_sim.physics.spine_model import preset_from_dict, spine_shape, spine_spec
+from echidna_sim.physics.stepsize import measure_step
 
 
 @pytest.fixture(scope="module")

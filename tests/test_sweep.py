@@ -11,7 +11,7 @@ import time
 import pytest
 
 from echidna_sim.cli import main
-from echidna_sim.sweep import RESULT_COLUMNS, load_study
+from echidna_sim.pipeline.sweep import RESULT_COLUMNS, load_study
 
 STUDY = """
 [study]
@@ -193,7 +193,7 @@ def test_bad_scheduler_address_one_line_nothing_written(tmp_path, capsys):
 
 def test_results_table_recovers_an_empty_or_torn_file(tmp_path):
     from allocator import InputError
-    from echidna_sim.sweep import ResultsTable
+    from echidna_sim.pipeline.sweep import ResultsTable
 
     path = tmp_path / "results.csv"
     path.write_bytes(b"")

@@ -1,0 +1,162 @@
+"""Upper bounds on the number of observations, and the exact optimum on small fields.
+
+All three count observations (the yield's numerator), the quantity a design is compared by:
+
+* max-flow ignoring conflicts: source -> fibre (1) -> (target, pass) (1) -> target (NUMOBS) -> sink;
+  keeps one target per fibre, one fibre per target and pass, and NUMOBS; drops (b) and (c).
+* LP relaxation of the full problem (HiGHS through scipy): x_c in [0, 1] per candidate,
+  sum over a fibre <= 1, sum over a target <= NUMOBS, x_a + x_b <= 1 for every conflicting pair,
+  and x_c <= sum of the candidates of fibre g when c conflicts with g parked at home (g must move
+  away; a disabled g forbids c).
+* the same as a MILP with binary x: the exact optimum, for fields small enough to solve.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy import sparse
+from scipy.optimize import Bounds, LinearConstraint, linprog, milp
+from scipy.sparse.csgraph import maximum_flow
+
+from .candidates import Candidates
+from .conflicts import Conflicts
+
+__all__ = ["max_flow_bound", "lp_bound", "exact_optimum", "constraint_matrix"]
+
+
+def max_flow_bound(cands: Candidates, numobs: np.ndarray, allowed: np.ndarray | None = None) -> int:
+    """Most observations possible when conflicts are ignored (integer)."""
+    sel = np.ones(cands.n, bool) if allowed is None else allowed
+    fib = cands.fibre[sel]
+    key = cands.pass_index[sel].astype(np.int64) * numobs.size + cands.target[sel]
+    ukey, kinv = np.unique(key, return_inverse=True)
+    n_f = cands.n_spines * cands.n_passes
+    n_k, n_t = ukey.size, numobs.size
+    src, sink = 0, 1 + n_f + n_k + n_t
+    f_node = 1 + np.arange(n_f)
+    k_node = 1 + n_f + np.arange(n_k)
+    t_node = 1 + n_f + n_k + np.arange(n_t)
+    rows = np.concatenate([np.zeros(n_f, np.int64), f_node[fib], k_node, t_node])
+    cols = np.concatenate([f_node, k_node[kinv], t_node[ukey % n_t], np.full(n_t, sink)])
+    cap = np.concatenate([np.ones(n_f), np.ones(fib.size), np.ones(n_k), numobs]).astype(np.int32)
+    graph = sparse.csr_matrix((cap, (rows, cols)), shape=(sink + 1, sink + 1))
+    graph.sum_duplicates()
+    return int(maximum_flow(graph, src, sink).flow_value)
+
+
+def group_max_flow_bound(
+    cands: Candidates, numobs: np.ndarray, member: np.ndarray, allowed: np.ndarray | None = None
+) -> int:
+    """The most observations the targets with ``member`` could get alone, with every fibre that
+    reaches them and conflicts ignored: an upper bound for that group (class, spine type)."""
+    sel = member[cands.target] if allowed is None else allowed & member[cands.target]
+    return max_flow_bound(cands, np.where(member, numobs, 0), sel)
+
+
+def constraint_matrix(cands: Candidates, conf: Conflicts, numobs: np.ndarray):
+    """(A, upper, x_upper): A x <= upper with 0 <= x <= x_upper describes every allocation."""
+    n = cands.n
+    rows, cols, vals, upper = [], [], [], []
+    r0 = 0
+    fib = cands.fibre
+    rows.append(r0 + fib)
+    cols.append(np.arange(n))
+    vals.append(np.ones(n))
+    n_f = cands.n_spines * cands.n_passes
+    upper.append(np.ones(n_f))
+    r0 += n_f
+    rows.append(r0 + cands.target.astype(np.int64))
+    cols.append(np.arange(n))
+    vals.append(np.ones(n))
+    upper.append(numobs.astype(float))
+    r0 += numobs.size
+    real = conf.b < n
+    pa, pb = conf.a[real], conf.b[real]
+    k = np.arange(pa.size)
+    rows += [r0 + k, r0 + k]
+    cols += [pa, pb]
+    vals += [np.ones(pa.size), np.ones(pa.size)]
+    upper.append(np.ones(pa.size))
+    r0 += pa.size
+    # candidate c against parked fibre g (node n + g): x_c - sum_{c' of g} x_c' <= 0
+    pc, pg = conf.a[~real], conf.b[~real] - n
+    counts = np.diff(cands.fibre_ptr)
+    x_upper = np.ones(n)
+    x_upper[pc[counts[pg] == 0]] = 0.0  # blocked for good by a spine that never moves
+    keep = counts[pg] > 0
+    pc, pg = pc[keep], pg[keep]
+    k = np.arange(pc.size)
+    rows.append(r0 + k)
+    cols.append(pc)
+    vals.append(np.ones(pc.size))
+    rep = np.repeat(k, counts[pg])
+    members = (
+        np.concatenate([np.arange(cands.fibre_ptr[g], cands.fibre_ptr[g + 1]) for g in pg])
+        if pg.size
+        else np.zeros(0, np.int64)
+    )
+    rows.append(r0 + rep)
+    cols.append(members)
+    vals.append(-np.ones(members.size))
+    upper.append(np.zeros(pc.size))
+    r0 += pc.size
+    a = sparse.csr_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(r0, n)
+    )
+    return a, np.concatenate(upper), x_upper
+
+
+def lp_bound(cands: Candidates, conf: Conflicts, numobs: np.ndarray) -> dict:
+    """LP relaxation of the allocation (an upper bound on observations)."""
+    t0 = time.perf_counter()
+    a, ub, xu = constraint_matrix(cands, conf, numobs)
+    if cands.n == 0:
+        return {"observations": 0.0, "status": "empty", "seconds": 0.0}
+    res = linprog(
+        -np.ones(cands.n),
+        A_ub=a,
+        b_ub=ub,
+        bounds=np.column_stack([np.zeros_like(xu), xu]),
+        method="highs",
+    )
+    return {
+        "observations": float(-res.fun) if res.status == 0 else float("nan"),
+        "status": res.message,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def exact_optimum(
+    cands: Candidates, conf: Conflicts, numobs: np.ndarray, time_limit_s: float = 300.0
+) -> dict:
+    """Exact maximum number of observations by MILP (HiGHS), with the solver's proven bound."""
+    t0 = time.perf_counter()
+    if cands.n == 0:
+        return {
+            "observations": 0,
+            "dual_bound": 0.0,
+            "optimal": True,
+            "seconds": 0.0,
+            "status": "empty",
+            "x": np.zeros(0, bool),
+        }
+    a, ub, xu = constraint_matrix(cands, conf, numobs)
+    res = milp(
+        -np.ones(cands.n),
+        constraints=LinearConstraint(a, -np.inf, ub),
+        integrality=np.ones(cands.n),
+        bounds=Bounds(np.zeros(cands.n), xu),
+        options={"time_limit": float(time_limit_s), "mip_rel_gap": 0.0},
+    )
+    x = np.zeros(cands.n, bool) if res.x is None else res.x > 0.5
+    dual = getattr(res, "mip_dual_bound", None)
+    return {
+        "observations": int(x.sum()),
+        "dual_bound": float(-dual) if dual is not None else float("nan"),
+        "optimal": bool(res.status == 0),
+        "status": str(res.message),
+        "seconds": time.perf_counter() - t0,
+        "x": x,
+    }

@@ -1,0 +1,87 @@
+"""Every reachable (pass, spine, target) with its tilt, grouped by fibre for the annealer.
+
+A fibre is one spine in one pass, numbered f = pass * n_spines + spine (pass 0-based inside the
+code). Candidates of a fibre are contiguous, ordered by static weight (descending), then tilt, then
+TARGETID, so the annealer's "best available target" is the first maximum it meets.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .catalog import Catalog
+from .lattice import Homes
+from .merit import MeritModel
+from .positioner import Positioner
+
+__all__ = ["Candidates", "build_candidates"]
+
+
+class Candidates(NamedTuple):
+    """Candidates, sorted by fibre; arrays of shape (C,) unless noted."""
+
+    pass_index: np.ndarray  # int16, 0-based
+    spine: np.ndarray  # int32
+    target: np.ndarray  # int32 row in the catalogue
+    tilt: np.ndarray  # float64, distance from home / patrol radius, 0..1
+    weight: np.ndarray  # float64 static part of the merit
+    fibre_ptr: np.ndarray  # (F + 1,) int64
+    n_spines: int
+    n_passes: int
+    pick_weight: np.ndarray | None = None  # ranks a parked fibre's choices; None: ``weight``
+
+    @property
+    def pick(self) -> np.ndarray:
+        return self.weight if self.pick_weight is None else self.pick_weight
+
+    @property
+    def n(self) -> int:
+        return self.target.size
+
+    @property
+    def fibre(self) -> np.ndarray:
+        return self.pass_index.astype(np.int64) * self.n_spines + self.spine
+
+
+def build_candidates(pos: Positioner, homes: Homes, cat: Catalog, merit: MeritModel) -> Candidates:
+    """Find every target within the patrol radius of every enabled spine of its type, per pass."""
+    s, p = homes.n_spines, homes.n_passes
+    parts = []
+    for t in range(len(homes.type_names)):
+        tsel = np.flatnonzero(cat.target_type == t)
+        ssel = np.flatnonzero((homes.spine_type == t) & ~homes.disabled)
+        if tsel.size == 0 or ssel.size == 0:
+            continue
+        tree_t = cKDTree(cat.xy_mm[tsel])
+        for k in range(p):
+            tree_s = cKDTree(homes.home_xy_mm[k, ssel])
+            hits = tree_s.sparse_distance_matrix(
+                tree_t, pos.patrol_radius_mm, output_type="ndarray"
+            )
+            parts.append(
+                (
+                    np.full(hits.size, k, np.int16),
+                    ssel[hits["i"]].astype(np.int32),
+                    tsel[hits["j"]].astype(np.int32),
+                    hits["v"] / pos.patrol_radius_mm,
+                )
+            )
+    if parts:
+        pidx, spine, target, tilt = (np.concatenate(x) for x in zip(*parts, strict=True))
+    else:
+        pidx, spine = np.zeros(0, np.int16), np.zeros(0, np.int32)
+        target, tilt = np.zeros(0, np.int32), np.zeros(0)
+    tilt = np.minimum(tilt, 1.0)
+    weight = merit.static_weight(cat.priority[target], pidx, tilt)
+    pick = merit.pick_weight(cat.priority[target], pidx, tilt)
+    fibre = pidx.astype(np.int64) * s + spine
+    order = np.lexsort((cat.targetid[target], tilt, -weight, fibre))
+    pidx, spine, target, tilt, weight, pick = (
+        a[order] for a in (pidx, spine, target, tilt, weight, pick)
+    )
+    counts = np.bincount(fibre[order], minlength=s * p)
+    ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    return Candidates(pidx, spine, target, tilt, weight, ptr, s, p, pick)

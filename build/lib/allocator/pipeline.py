@@ -1,0 +1,309 @@
+"""One driver that every command and script calls: geometry -> catalogue -> candidates ->
+conflicts -> annealing -> yields and bounds."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .anneal import AnnealResult, AnnealSettings, anneal, make_problem
+from .bounds import exact_optimum, group_max_flow_bound, lp_bound, max_flow_bound
+from .candidates import Candidates, build_candidates
+from .catalog import Catalog, poisson_catalog, read_catalog
+from .conflicts import Conflicts, build_conflicts
+from .errors import InputError
+from .lattice import Homes, build_homes
+from .merit import MeritModel
+from .positioner import EXCLUSION_READINGS, Positioner, load_positioner
+from .resources import MAX_FIELD_DEG, ResourceEstimate, check_memory, estimate_allocation
+from .yields import yield_table
+
+__all__ = [
+    "AllocationConfig",
+    "AllocationRun",
+    "run_allocation",
+    "estimate_resources",
+    "MOCK_CATALOGS",
+]
+
+# built-in mock catalogues (allocator/mock_catalogs.py) and the passes after which their
+# outcomes are revealed (the paper re-allocates DESI's passes 2-5 after pass 1)
+MOCK_CATALOGS = {"desi-mock": (1,), "4most-high": (), "4most-low": ()}
+
+LP_MAX_CANDIDATES = 50_000  # beyond this the LP bound is computed only when asked (--exact)
+
+
+@dataclass(frozen=True)
+class AllocationConfig:
+    """Everything that determines an allocation; same config, same result."""
+
+    geometry: str = "desi-echidna"
+    catalog: str = "poisson"
+    field_deg: float | None = None
+    passes: int | None = None
+    seed: int = 0
+    anneal: AnnealSettings = field(default_factory=AnnealSettings)
+    merit: MeritModel = field(default_factory=MeritModel)
+    exact: bool = False
+    exact_time_limit_s: float = 300.0
+    disabled: tuple[int, ...] = ()
+    exclusion_reading: str = "separation"
+    error_fraction: float | None = None
+    dither: str | None = None
+    type_layout: str | None = None
+    lp: bool | None = None  # None: when the field is small enough
+
+    def __post_init__(self):
+        if self.exclusion_reading not in EXCLUSION_READINGS:
+            raise InputError(f"--exclusion-reading must be one of {EXCLUSION_READINGS}")
+        if not isinstance(self.seed, int | np.integer) or self.seed < 0:
+            raise InputError(f"--seed must be a non-negative integer, got {self.seed}")
+        if self.field_deg is not None and not (
+            isinstance(self.field_deg, int | float) and 0 < self.field_deg <= MAX_FIELD_DEG
+        ):
+            raise InputError(
+                f"--field-deg must be > 0 and <= {MAX_FIELD_DEG:g} deg, got {self.field_deg}"
+            )
+
+
+@dataclass
+class AllocationRun:
+    config: AllocationConfig
+    positioner: Positioner
+    homes: Homes
+    catalog: Catalog
+    candidates: Candidates
+    conflicts: Conflicts
+    result: AnnealResult
+    yields: dict
+    bounds: dict
+    timings_s: dict
+    strategy: list | None = None  # the survey's stages, for mock catalogues with outcomes
+    resources: ResourceEstimate | None = None  # the estimate checked before building
+
+    @property
+    def chosen(self) -> np.ndarray:
+        """Indices of the allocated candidates, in fibre order."""
+        return self.result.assigned(self.candidates.n)
+
+
+def resolve_positioner(cfg: AllocationConfig) -> Positioner:
+    pos = load_positioner(cfg.geometry)
+    changes = {
+        k: v
+        for k, v in (
+            ("move_error_fraction", cfg.error_fraction),
+            ("dither", cfg.dither),
+            ("type_layout", cfg.type_layout),
+        )
+        if v is not None
+    }
+    return dataclasses.replace(pos, **changes) if changes else pos
+
+
+def _estimate(cfg: AllocationConfig, pos: Positioner, homes: Homes, n_targets: int):
+    lp = cfg.lp if cfg.lp is not None else cfg.exact or None
+    if lp is None:  # the LP bound is computed on small fields unless asked
+        guess = estimate_allocation(
+            pos.kind,
+            pos.pitch_mm,
+            pos.patrol_radius_mm,
+            homes.n_spines,
+            homes.n_passes,
+            n_targets,
+            cfg.anneal.trials_per_sp,
+            False,
+        )
+        lp = guess.candidates <= LP_MAX_CANDIDATES
+    return estimate_allocation(
+        pos.kind, pos.pitch_mm, pos.patrol_radius_mm, homes.n_spines, homes.n_passes, n_targets,
+        cfg.anneal.trials_per_sp, bool(lp),
+    )  # fmt: skip
+
+
+def estimate_resources(cfg: AllocationConfig, n_targets: int | None = None) -> ResourceEstimate:
+    """The memory and trials ``cfg`` will take, without building anything large; ``n_targets``
+    (else: a Poisson field's, or the mock's) counts the catalogue."""
+    pos = resolve_positioner(cfg)
+    field_deg = pos.field_deg if cfg.field_deg is None else cfg.field_deg
+    passes = pos.passes if cfg.passes is None else cfg.passes
+    homes = build_homes(pos, field_deg, passes, np.random.default_rng(0), list(cfg.disabled))
+    if n_targets is None:
+        if cfg.catalog in MOCK_CATALOGS:
+            n_targets = make_mock(cfg.catalog, pos, homes, cfg.seed).catalog.n_targets
+        else:  # Poisson: as many targets as enabled fibres
+            n_targets = int(np.count_nonzero(~homes.disabled)) * homes.n_passes
+    return _estimate(cfg, pos, homes, n_targets)
+
+
+def run_allocation(
+    cfg: AllocationConfig, progress: bool = False, max_memory_gb: float | None = None
+) -> AllocationRun:
+    """Run the whole allocation for ``cfg``.  Before the candidates and conflicts are built, their
+    memory is estimated (``allocator.resources``) and checked against ``max_memory_gb`` (default:
+    the memory available), with a one-line ``InputError`` above it."""
+    timings = {}
+    t = time.perf_counter()
+    pos = resolve_positioner(cfg)
+    field_deg = pos.field_deg if cfg.field_deg is None else cfg.field_deg
+    passes = pos.passes if cfg.passes is None else cfg.passes
+    rng = np.random.default_rng(cfg.seed)
+    homes = build_homes(pos, field_deg, passes, rng, disabled=list(cfg.disabled))
+    if cfg.catalog in MOCK_CATALOGS:
+        return _run_mock(cfg, pos, homes, timings, t, max_memory_gb)
+    cat = (
+        poisson_catalog(homes, rng) if cfg.catalog == "poisson" else read_catalog(cfg.catalog, pos)
+    )
+    timings["catalogue"] = time.perf_counter() - t
+    estimate = _estimate(cfg, pos, homes, cat.n_targets)
+    check_memory(estimate, max_memory_gb)
+    t = time.perf_counter()
+    cands = build_candidates(pos, homes, cat, cfg.merit)
+    timings["candidates"] = time.perf_counter() - t
+    t = time.perf_counter()
+    conf = build_conflicts(
+        pos,
+        homes,
+        cat,
+        cands,
+        pos.min_separation_mm(cfg.exclusion_reading),
+        pos.move_error_fraction,
+    )
+    timings["conflicts"] = time.perf_counter() - t
+    prob = make_problem(cands, conf, cat.numobs, homes.disabled, cfg.merit)
+    result = anneal(prob, cfg.anneal, cfg.seed, progress=progress)
+    timings["anneal"] = result.seconds
+    yields = _yields(homes, cat, cands, result)
+    t = time.perf_counter()
+    bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
+    timings["bounds"] = time.perf_counter() - t
+    return AllocationRun(
+        cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, None, estimate
+    )
+
+
+def make_mock(name: str, pos: Positioner, homes: Homes, seed: int):
+    """The built-in mock ``name`` on the field of ``homes`` (one-line errors for a misfit)."""
+    from .mock_catalogs import desi_mock, fourmost_mock
+
+    mm_per_deg = 3600.0 * pos.plate_scale_mm_per_arcsec
+    if name == "desi-mock":
+        if len(pos.type_names) != 1:
+            raise InputError("--catalog desi-mock needs a design with one spine type")
+        return desi_mock(homes.field_mm, mm_per_deg, homes.n_passes, seed)
+    if set(pos.type_names) != {"LR", "HR"}:
+        raise InputError(f"--catalog {name} needs a design with LR and HR spine types")
+    return fourmost_mock(homes.field_mm, mm_per_deg, name.split("-")[1], seed, pos.type_names)
+
+
+def _run_mock(cfg, pos, homes, timings, t, max_memory_gb) -> AllocationRun:
+    """A mock catalogue through the survey strategy (``strategy.run_survey``)."""
+    from .strategy import run_survey
+
+    mock = make_mock(cfg.catalog, pos, homes, cfg.seed)
+    timings["catalogue"] = time.perf_counter() - t
+    estimate = _estimate(cfg, pos, homes, mock.catalog.n_targets)
+    check_memory(estimate, max_memory_gb)
+    reveal = tuple(k for k in MOCK_CATALOGS[cfg.catalog] if k < homes.n_passes)
+    t = time.perf_counter()
+    survey = run_survey(
+        pos, homes, mock, cfg.merit, cfg.anneal, cfg.seed, reveal, cfg.exclusion_reading
+    )
+    timings["survey"] = time.perf_counter() - t
+    # the catalogue as it turned out: NUMOBS is the true number wanted
+    cat = dataclasses.replace(mock.catalog, numobs=survey.desired.astype(np.int32))
+    sp = max(int(np.count_nonzero(~homes.disabled)) * homes.n_passes, 1)
+    result = AnnealResult(
+        survey.choice,
+        survey.nobs.astype(np.int32),
+        survey.trials,
+        survey.counts,
+        survey.quenched,
+        survey.anneal_seconds,
+        1.0 / (1000.0 * sp),
+        cfg.anneal.final_beta,
+    )
+    cands, conf = survey.candidates, survey.conflicts
+    yields = _yields(homes, cat, cands, result)
+    t = time.perf_counter()
+    bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
+    timings["bounds"] = time.perf_counter() - t
+    return AllocationRun(
+        cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, survey.stages, estimate
+    )
+
+
+def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult) -> dict:
+    chosen = result.assigned(cands.n)
+    reachable = np.zeros(cat.n_targets, bool)
+    reachable[cands.target] = True
+    enabled = ~homes.disabled
+    n_types = len(homes.type_names)
+    fibres = np.array(
+        [
+            np.count_nonzero(enabled & (homes.spine_type == t)) * homes.n_passes
+            for t in range(n_types)
+        ]
+    )
+    alloc = np.bincount(homes.spine_type[cands.spine[chosen]], minlength=n_types)
+    return yield_table(
+        cat.cls,
+        cat.numobs,
+        result.nobs,
+        reachable,
+        cat.target_type,
+        homes.type_names,
+        fibres,
+        alloc,
+    )
+
+
+def _bounds(cfg, cands, conf, cat, yields, type_names) -> dict:
+    desired = yields["total"]["observations_desired"]
+    made = yields["total"]["observations_made"]
+
+    def pct(obs):
+        return 100.0 * obs / desired if desired else float("nan")
+
+    # candidates permanently blocked by a disabled (never moving) spine cannot be taken
+    counts = np.diff(cands.fibre_ptr)
+    parked = conf.b >= cands.n
+    dead = conf.a[parked][counts[conf.b[parked] - cands.n] == 0]
+    allowed = np.ones(cands.n, bool)
+    allowed[dead] = False
+    flow = max_flow_bound(cands, cat.numobs, allowed)
+    out = {"max_flow": {"observations": flow, "target_yield_pct": pct(flow)}}
+    # each class (and spine type) alone, with every fibre it can reach: its own upper bound
+    for key, labels in (("by_class", cat.cls), ("by_spine_type", None)):
+        groups = {}
+        names = np.unique(labels) if labels is not None else range(len(type_names))
+        for g in names:
+            member = labels == g if labels is not None else cat.target_type == g
+            want = int(cat.numobs[member].sum())
+            obs = group_max_flow_bound(cands, cat.numobs, member, allowed)
+            name = str(g) if labels is not None else type_names[g]
+            groups[name] = {
+                "max_flow_observations": obs,
+                "max_flow_target_yield_pct": 100.0 * obs / want if want else float("nan"),
+            }
+        out[key] = groups
+    want_lp = cfg.lp if cfg.lp is not None else (cfg.exact or cands.n <= LP_MAX_CANDIDATES)
+    if want_lp:
+        lp = lp_bound(cands, conf, cat.numobs)
+        lp["target_yield_pct"] = pct(lp["observations"])
+        out["lp"] = lp
+    best = min([flow] + ([out["lp"]["observations"]] if "lp" in out else []))
+    out["upper_bound_target_yield_pct"] = pct(best)
+    if cfg.exact:
+        ex = exact_optimum(cands, conf, cat.numobs, cfg.exact_time_limit_s)
+        ex.pop("x")
+        ex["target_yield_pct"] = pct(ex["observations"])
+        ex["gap_pct"] = pct(ex["observations"] - made)
+        ex["gap_relative_pct"] = (
+            100.0 * (ex["observations"] - made) / ex["observations"] if ex["observations"] else 0.0
+        )
+        out["exact"] = ex
+    return out

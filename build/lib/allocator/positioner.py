@@ -1,0 +1,290 @@
+"""Positioner designs: the instrument designs shipped with the package, and users' own TOML files.
+
+A design file (``designs/<name>.toml``, installed as ``allocator.designs``) describes one
+instrument: ``[lattice]`` and ``[allocator]`` are read here, ``[spine]`` for its length only;
+the spine, drive and optics sections are ``echidna_sim.design``'s.  A flat positioner TOML of the
+keys below (the format before designs) is still read.
+
+A design is a frozen dataclass that validates its own values. Every length is in mm on the focal
+plane; the plate scale converts sky angles to mm at the input/output boundary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+from .errors import InputError
+
+__all__ = ["Positioner", "SpineType", "load_positioner", "preset_names", "EXCLUSION_READINGS"]
+
+KINDS = ("spine", "thetaphi")
+DITHERS = ("none", "r2", "random")
+TYPE_LAYOUTS = ("sublattice", "stripes", "random")
+# How the paper's 'exclusion radius' r turns into the minimum separation of two targets allocated in
+# one pass: 'separation' reads it as the allowed distance between targets (min separation r: a
+# circle of radius r around an allocated target that no other allocated target may enter);
+# 'radius' reads it as the radius of each spine's keep-out disc (min separation 2 r). The choice
+# is measured against the paper's Tables (scripts/reproduce_poisson.py --readings).
+EXCLUSION_READINGS = ("separation", "radius")
+_POSITIVE_KEYS = (
+    "pitch_mm",
+    "patrol_radius_mm",
+    "exclusion_mm",
+    "plate_scale_mm_per_arcsec",
+    "spine_length_mm",
+    "field_deg",
+)
+
+
+@dataclass(frozen=True)
+class SpineType:
+    """A kind of spine (e.g. 4MOST LR or HR) and its share of the lattice."""
+
+    name: str
+    weight: float
+
+    def __post_init__(self):
+        if not self.name or not self.name.isidentifier() or not self.name.isascii():
+            raise InputError(f"spine type name {self.name!r} must be a plain identifier")
+        if not (self.weight > 0 and math.isfinite(self.weight)):
+            raise InputError(f"spine type {self.name}: weight must be positive, got {self.weight}")
+
+
+@dataclass(frozen=True)
+class Positioner:
+    """One positioner design.
+
+    Attributes
+    ----------
+    kind : "spine" for tilting spines (3-D move envelopes) or "thetaphi" (reach and exclusion).
+    pitch_mm, patrol_radius_mm, exclusion_mm : lattice pitch, reach of a tip from its home, the
+        paper's exclusion radius (see ``EXCLUSION_READINGS``).
+    spine_length_mm : pivot-to-tip length of a tilting spine.
+    body_clearance_mm : extra clearance required between spine bodies in the 3-D envelope test.
+    plate_scale_mm_per_arcsec : focal-plane scale.
+    passes, field_deg : defaults for a Poisson field.
+    move_error_fraction : maximum positioning error as a fraction of the requested move (e).
+    dither : scheme that offsets the homes between passes ("none", "r2", "random").
+    type_layout : how spine types share the lattice ("sublattice" or "random").
+    spine_types : the spine types with their relative numbers.
+    disabled : spine indices that stay parked, observe nothing and are obstacles.
+    """
+
+    name: str
+    kind: str
+    pitch_mm: float
+    patrol_radius_mm: float
+    exclusion_mm: float
+    plate_scale_mm_per_arcsec: float
+    spine_length_mm: float = 250.0
+    body_clearance_mm: float = 0.0
+    passes: int = 1
+    field_deg: float = 1.0
+    move_error_fraction: float = 0.25
+    dither: str = "r2"
+    type_layout: str = "sublattice"
+    description: str = ""
+    spine_types: tuple[SpineType, ...] = field(default=(SpineType("ALL", 1.0),))
+    disabled: tuple[int, ...] = ()
+    digest: str = ""  # SHA-256 of the design file's bytes ("" when built from a dict)
+
+    def __post_init__(self):
+        where = f"positioner {self.name!r}"
+        if self.kind not in KINDS:
+            raise InputError(f"{where}: kind must be one of {KINDS}, got {self.kind!r}")
+        for key in _POSITIVE_KEYS:
+            value = getattr(self, key)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise InputError(f"{where}: {key} must be a positive number, got {value!r}")
+        if not (math.isfinite(self.body_clearance_mm) and self.body_clearance_mm >= 0):
+            raise InputError(f"{where}: body_clearance_mm must be >= 0")
+        if self.exclusion_mm >= self.pitch_mm:
+            raise InputError(
+                f"{where}: exclusion_mm ({self.exclusion_mm}) must be smaller than pitch_mm "
+                f"({self.pitch_mm})"
+            )
+        if self.patrol_radius_mm >= self.spine_length_mm:
+            raise InputError(f"{where}: patrol_radius_mm must be smaller than spine_length_mm")
+        if not (isinstance(self.passes, int) and 1 <= self.passes <= 100):
+            raise InputError(f"{where}: passes must be an integer from 1 to 100")
+        if not (0 < self.move_error_fraction < 1):
+            raise InputError(f"{where}: move_error_fraction must lie in (0, 1)")
+        if self.dither not in DITHERS:
+            raise InputError(f"{where}: dither must be one of {DITHERS}, got {self.dither!r}")
+        if self.type_layout not in TYPE_LAYOUTS:
+            raise InputError(f"{where}: type_layout must be one of {TYPE_LAYOUTS}")
+        if not self.spine_types:
+            raise InputError(f"{where}: at least one spine type is needed")
+        names = [t.name for t in self.spine_types]
+        if len(set(names)) != len(names):
+            raise InputError(f"{where}: spine type names must be unique, got {names}")
+        if self.type_layout in ("sublattice", "stripes") and len(self.spine_types) > 1:
+            weights = sorted(t.weight for t in self.spine_types)
+            if len(weights) != 2 or weights[1] != 2 * weights[0]:
+                raise InputError(
+                    f"{where}: type_layout {self.type_layout!r} needs two types in ratio 2:1; "
+                    "use type_layout = 'random' for other mixes"
+                )
+        if any((not isinstance(i, int)) or i < 0 for i in self.disabled):
+            raise InputError(f"{where}: disabled must list non-negative spine indices")
+
+    @property
+    def is_spine(self) -> bool:
+        """True for tilting spines, whose moves need 3-D envelopes."""
+        return self.kind == "spine"
+
+    @property
+    def type_names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.spine_types)
+
+    def min_separation_mm(self, reading: str = "separation") -> float:
+        """Minimum distance between two targets allocated in one pass (exclusion (b))."""
+        if reading not in EXCLUSION_READINGS:
+            raise InputError(f"exclusion reading must be one of {EXCLUSION_READINGS}")
+        return self.exclusion_mm if reading == "separation" else 2.0 * self.exclusion_mm
+
+    def field_mm(self, field_deg: float) -> float:
+        """Side of a square field of ``field_deg`` degrees, in mm on the focal plane."""
+        return field_deg * 3600.0 * self.plate_scale_mm_per_arcsec
+
+    def to_dict(self) -> dict:
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "spine_types"}
+        out["spine_types"] = [{"name": t.name, "weight": t.weight} for t in self.spine_types]
+        out["disabled"] = list(self.disabled)
+        return out
+
+
+_KEYS = set(Positioner.__dataclass_fields__) - {"name", "digest"}
+DESIGNS = "allocator.designs"  # the package holding the shipped design files
+# Where each positioner key lives in a design file.
+LATTICE_KEYS = ("pitch_mm", "patrol_radius_mm", "plate_scale_mm_per_arcsec", "field_deg",
+                "dither", "type_layout", "spine_types")  # fmt: skip
+ALLOCATOR_KEYS = ("exclusion_mm", "body_clearance_mm", "passes", "move_error_fraction",
+                  "disabled")  # fmt: skip
+DESIGN_SECTIONS = ("lattice", "allocator", "spine", "drive", "optics")
+
+
+def preset_names() -> list[str]:
+    """Names of the designs shipped with the package."""
+    folder = resources.files(DESIGNS)
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def read_design_text(name_or_path: str | Path) -> tuple[str, str, str]:
+    """``(text, source, name)`` of a shipped design (by name) or a TOML file."""
+    return _read_source(str(name_or_path))
+
+
+def load_positioner(name_or_path: str | Path) -> Positioner:
+    """Load a design by name, or a user's TOML file (a design, or a flat positioner file)."""
+    text, source, name = _read_source(str(name_or_path))
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{source}: malformed TOML: {exc}") from None
+    flat = positioner_keys(raw, source) if is_design(raw) else raw
+    pos = positioner_from_dict(flat, name=name, source=source)
+    return dataclasses.replace(pos, digest=hashlib.sha256(text.encode()).hexdigest())
+
+
+def is_design(raw: dict) -> bool:
+    """A design file has sections; a flat positioner file has none of them."""
+    return any(isinstance(raw.get(s), dict) for s in DESIGN_SECTIONS)
+
+
+def positioner_keys(raw: dict, source: str) -> dict:
+    """The flat positioner keys of a design: ``[lattice]``, ``[allocator]``, the spine length."""
+    unknown = sorted(set(raw) - set(DESIGN_SECTIONS) - {"description", "kind"})
+    if unknown:
+        raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
+    flat = {k: raw[k] for k in ("description", "kind") if k in raw}
+    for section, keys in (("lattice", LATTICE_KEYS), ("allocator", ALLOCATOR_KEYS)):
+        got = raw.get(section, {})
+        if not isinstance(got, dict):
+            raise InputError(f"{source}: [{section}] must be a table")
+        bad = sorted(set(got) - set(keys))
+        if bad:
+            raise InputError(f"{source}: unknown key(s) in [{section}]: {', '.join(bad)}")
+        flat.update(got)
+    for section in ("spine", "drive", "optics"):
+        if section in raw and not isinstance(raw[section], dict):
+            raise InputError(f"{source}: [{section}] must be a table")
+    if "length_mm" in raw.get("spine", {}):
+        flat["spine_length_mm"] = raw["spine"]["length_mm"]
+    return flat
+
+
+def positioner_from_dict(raw: dict, name: str, source: str = "<dict>") -> Positioner:
+    """Build a validated ``Positioner`` from parsed TOML, naming the file in every error."""
+    unknown = sorted(set(raw) - _KEYS)
+    if unknown:
+        raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
+    missing = [
+        k
+        for k in (
+            "kind",
+            "pitch_mm",
+            "patrol_radius_mm",
+            "exclusion_mm",
+            "plate_scale_mm_per_arcsec",
+        )
+        if k not in raw
+    ]
+    if missing:
+        raise InputError(f"{source}: missing key(s) {', '.join(missing)}")
+    kwargs = dict(raw)
+    types = kwargs.pop("spine_types", None)
+    try:
+        if types is not None:
+            if not isinstance(types, list) or not all(isinstance(t, dict) for t in types):
+                raise InputError("spine_types must be an array of tables")
+            for t in types:
+                extra = set(t) - {"name", "weight"}
+                if extra:
+                    raise InputError(f"spine_types: unknown key(s) {', '.join(sorted(extra))}")
+            for t in types:
+                w = t.get("weight", 1.0)
+                if isinstance(w, bool) or not isinstance(w, int | float):
+                    raise InputError(f"spine_types: weight must be a number, got {w!r}")
+            kwargs["spine_types"] = tuple(
+                SpineType(str(t.get("name", "")), float(t.get("weight", 1.0))) for t in types
+            )
+        if "disabled" in kwargs:
+            if not isinstance(kwargs["disabled"], list) or any(
+                isinstance(i, bool) or not isinstance(i, int) for i in kwargs["disabled"]
+            ):
+                raise InputError("disabled must be an array of spine indices")
+            kwargs["disabled"] = tuple(kwargs["disabled"])
+        if "passes" in kwargs and isinstance(kwargs["passes"], bool):
+            raise InputError("passes must be an integer")
+        for key in _POSITIVE_KEYS + ("body_clearance_mm", "move_error_fraction"):
+            if key in kwargs:
+                if isinstance(kwargs[key], bool) or not isinstance(kwargs[key], int | float):
+                    raise InputError(f"{key} must be a number, got {kwargs[key]!r}")
+                kwargs[key] = float(kwargs[key])
+        return Positioner(name=name, **kwargs)
+    except InputError as exc:
+        msg = str(exc)
+        raise InputError(msg if msg.startswith(source) else f"{source}: {msg}") from None
+    except TypeError as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+def _read_source(name_or_path: str) -> tuple[str, str, str]:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.is_file():
+            raise InputError(f"{name_or_path}: no such positioner file")
+        return path.read_text(), str(path), path.stem
+    if name_or_path not in preset_names():
+        raise InputError(
+            f"unknown positioner preset {name_or_path!r}; known: {', '.join(preset_names())}"
+        )
+    text = (resources.files(DESIGNS) / f"{name_or_path}.toml").read_text()
+    return text, f"preset {name_or_path}", name_or_path

@@ -1,0 +1,176 @@
+"""What every reader shares: one-line failures, checked JSON, FITS/ECSV tables checked column by
+column, npz archives, and warnings silenced around reads."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from allocator.errors import InputError
+
+TILT_SLACK = 1e-9  # the normalised tilt of a candidate lies in [0, 1 + slack]
+HOME_TOLERANCE_MM = 1e-6
+
+
+@contextlib.contextmanager
+def quiet():
+    """Silence library warnings (astropy's FITS and unit warnings, numpy's) around a read."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with np.errstate(all="ignore"):
+            yield
+
+
+@dataclass(frozen=True)
+class Column:
+    """A column of a table artifact: its kind ('int', 'float', 'number', 'bool', 'str'),
+    whether NaN is allowed, and an inclusive range."""
+
+    name: str
+    kind: str
+    lo: float | None = None
+    hi: float | None = None
+    nan_ok: bool = False
+    required: bool = True
+
+
+def fail(path: Path, what: str):
+    raise InputError(f"{path}: {what}")
+
+
+def read_json(path: Path, keys: tuple[str, ...] = ()) -> dict:
+    """A JSON object with the given top-level keys (each a non-null value)."""
+    path = Path(path)
+    if not path.is_file():
+        fail(path, "missing")
+    try:
+        obj = json.loads(path.read_text())
+    except (ValueError, OSError, UnicodeDecodeError) as exc:
+        fail(path, f"unreadable JSON ({exc})".splitlines()[0])
+    if not isinstance(obj, dict):
+        fail(path, "not a JSON object")
+    missing = [k for k in keys if obj.get(k) is None]
+    if missing:
+        fail(path, f"missing key(s) {', '.join(missing)}")
+    return obj
+
+
+def _kind_ok(kind: str, dtype: np.dtype) -> bool:
+    if kind == "int":
+        return np.issubdtype(dtype, np.integer) and dtype != np.bool_
+    if kind == "float":
+        return np.issubdtype(dtype, np.floating)
+    if kind == "number":
+        return (np.issubdtype(dtype, np.number)) and dtype != np.bool_
+    if kind == "bool":
+        return dtype == np.bool_
+    return dtype.kind in "SU"
+
+
+def read_table(path: Path, columns: tuple[Column, ...], rows: int | None = None):
+    """A FITS or ECSV table with ``columns`` checked (kind, finite, range) and, when given, its
+    row count; returns the astropy Table with string columns decoded."""
+    from astropy.table import Table
+
+    path = Path(path)
+    if not path.is_file():
+        fail(path, "missing")
+    fmt = "ascii.ecsv" if path.suffix == ".ecsv" else "fits"
+    try:
+        with quiet():
+            table = Table.read(path, format=fmt)
+    except Exception as exc:  # astropy raises many types for a file that is not a table
+        fail(path, f"unreadable {fmt.split('.')[-1].upper()} table ({exc})".splitlines()[0])
+    if rows is not None and len(table) != rows:
+        fail(path, f"{len(table)} rows, expected {rows}")
+    for col in columns:
+        if col.name not in table.colnames:
+            if col.required:
+                fail(path, f"missing column {col.name}")
+            continue
+        c = table[col.name]
+        if np.ma.isMaskedArray(c) and col.kind == "float":
+            data = np.asarray(np.ma.filled(c.astype(float), np.nan))  # a FITS null is NaN
+        else:
+            data = np.asarray(np.ma.getdata(c))
+        if data.ndim != 1:
+            fail(path, f"column {col.name} must be one value per row, has shape {data.shape}")
+        if not _kind_ok(col.kind, data.dtype):
+            fail(path, f"column {col.name} must hold {col.kind} values, has {data.dtype}")
+        if col.kind == "str":
+            table[col.name] = np.char.strip(data.astype(str))
+            continue
+        if col.kind in ("float", "number"):
+            data = data.astype(float)
+            bad = ~np.isfinite(data) & ~(col.nan_ok & np.isnan(data))
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                fail(path, f"column {col.name} holds a non-finite value ({data[k]}) at row {k}")
+        values = data[~np.isnan(data)] if col.kind in ("float", "number") else data
+        if values.size and col.lo is not None and values.min() < col.lo:
+            fail(path, f"column {col.name} holds {values.min()}, below {col.lo:g}")
+        if values.size and col.hi is not None and values.max() > col.hi:
+            fail(path, f"column {col.name} holds {values.max()}, above {col.hi:g}")
+        if np.ma.isMaskedArray(c) and col.kind == "float":
+            table[col.name] = data  # NaN where FITS had a null
+    return table
+
+
+def read_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    path = Path(path)
+    if not path.is_file():
+        fail(path, "missing")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in keys if k not in z.files]
+            if missing:
+                fail(path, f"missing array(s) {', '.join(missing)}")
+            return {k: np.asarray(z[k]) for k in z.files}
+    except InputError:
+        raise
+    except Exception as exc:  # zip, pickle and format errors: any unreadable file is bad input
+        fail(path, f"unreadable ({exc})".splitlines()[0])
+
+
+def keys_in(path: Path, col: str, values: np.ndarray, allowed: np.ndarray, what: str):
+    """Every one of ``values`` is among ``allowed`` (sorted unique)."""
+    if values.size == 0:
+        return
+    pos = np.clip(np.searchsorted(allowed, values), 0, max(allowed.size - 1, 0))
+    bad = (allowed.size == 0) | (allowed[pos] != values) if allowed.size else np.ones_like(values)
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0])
+        fail(path, f"column {col}: {values[k]} at row {k} is not {what}")
+
+
+def number(path, obj, *keys, positive=False, optional=False):
+    """The finite number at ``obj[k1][k2]...`` (``optional``: None allowed)."""
+    v = obj
+    for k in keys:
+        v = v.get(k) if isinstance(v, dict) else None
+    if v is None and optional:
+        return None
+    if (
+        isinstance(v, bool)
+        or not isinstance(v, int | float)
+        or not math.isfinite(v)
+        or (positive and v <= 0)
+    ):
+        kind = "a positive number" if positive else "a finite number"
+        fail(path, f"{'.'.join(keys)} must be {kind}, got {v!r}")
+    return v
+
+
+def integer(summary_path, obj, *keys, lo=0):
+    v = obj
+    for k in keys:
+        v = v.get(k) if isinstance(v, dict) else None
+    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+        fail(summary_path, f"{'.'.join(keys)} must be an integer >= {lo}, got {v!r}")
+    return v

@@ -1,0 +1,94 @@
+"""The ``echidna-sim`` command line; ``main(argv)`` takes its arguments, so tests drive it.
+
+Bad input of any kind prints one line ``echidna-sim: error: ...`` and exits with code 2; a
+simulation that blows up prints ``echidna-sim: simulation failed: ...`` and exits with code 3, as
+does an internal error (one line; ``ECHIDNA_SIM_TRACEBACK=1`` shows the traceback).  Exit code 1
+means a collision was found, and nothing else.  Each command group is a module that adds its
+sub-parsers and sets ``func`` on them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from allocator import InputError
+from echidna_sim.cli import allocator as _allocator
+from echidna_sim.cli import optics as _optics
+from echidna_sim.cli import physics as _physics
+from echidna_sim.cli import run as _run
+from echidna_sim.cli._common import Parser, one_line
+from echidna_sim.errors import SimulationError
+
+__all__ = ["main", "build_parser"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(prog="echidna-sim", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    _allocator.add_allocate_parser(sub)
+    _allocator.add_presets_parser(sub)
+    _allocator.add_mock_parser(sub)
+    _physics.add_stepsize_parser(sub)
+    _physics.add_position_parser(sub)
+    _physics.add_check_parser(sub)
+    _physics.add_calibrate_parser(sub)
+    _optics.add_losses_parser(sub)
+    _optics.add_optics_parser(sub)
+    _run.add_run_parser(sub)
+    _run.add_sweep_parser(sub)
+    return parser
+
+
+def _dispatch(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        rc = _dispatch(argv)
+        sys.stdout.flush()  # a closed pipe shows here, inside the handlers below
+        return rc
+    except BrokenPipeError:  # the reader went away (`| head`): not an error of ours
+        _silence_stdout()
+        return 0
+    except InputError as exc:
+        print(f"echidna-sim: error: {one_line(exc)}", file=sys.stderr)
+        return 2
+    except (OSError, UnicodeDecodeError) as exc:
+        print(f"echidna-sim: error: {exc}".splitlines()[0], file=sys.stderr)
+        return 2
+    except SimulationError as exc:
+        print(f"echidna-sim: simulation failed: {one_line(exc)}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt as exc:
+        print(f"echidna-sim: interrupted{'; ' + str(exc) if str(exc) else ''}", file=sys.stderr)
+        return 130
+    except MemoryError:
+        print(
+            "echidna-sim: simulation failed: out of memory (lower --max-memory-gb so that the "
+            "estimate refuses such inputs, or use a smaller field)",
+            file=sys.stderr,
+        )
+        return 3
+    except Exception as exc:  # a bug of ours: one line, and never 1 (the collision code)
+        if os.environ.get("ECHIDNA_SIM_TRACEBACK"):
+            raise
+        print(
+            f"echidna-sim: internal error: {type(exc).__name__}: {one_line(exc)} (set "
+            "ECHIDNA_SIM_TRACEBACK=1 for the traceback, and please report it)",
+            file=sys.stderr,
+        )
+        return 3
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush does not complain."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # pragma: no cover - no real stdout
+        pass

@@ -1,0 +1,397 @@
+"""The physics subcommands of ``echidna-sim``: ``stepsize`` and ``position``."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from allocator import InputError
+from echidna_sim.cli._common import check_out_dir
+
+__all__ = ["add_stepsize_parser", "run_stepsize", "add_position_parser", "run_position_command"]
+
+
+def _number(name: str, value, positive: bool = True, allow_zero: bool = False) -> float:
+    ok = value is not None and math.isfinite(value)
+    ok = ok and (value > 0 or (allow_zero and value == 0) or not positive)
+    if not ok:
+        kind = "a non-negative" if allow_zero else "a positive"
+        raise InputError(f"--{name} must be {kind} number, got {value}")
+    return float(value)
+
+
+def add_stepsize_parser(sub) -> None:
+    s = sub.add_parser("stepsize", help="measure one spine's stick-slip step in MuJoCo")
+    s.add_argument("--spine", required=True, help="spine preset (aesop, fmos) or TOML file")
+    s.add_argument("--friction", type=float, help="ball-seat friction coefficient")
+    s.add_argument("--preload", type=float, help="magnet preload, N")
+    s.add_argument("--amplitude-um", type=float, help="seat travel per ramp, um")
+    s.add_argument("--ramp-ms", type=float, help="slow ramp time, ms")
+    s.add_argument("--return-ms", type=float, help="fast return time, ms")
+    s.add_argument("--rate-hz", type=float, help="repetition rate, Hz")
+    s.add_argument("--timestep-s", type=float, help="MuJoCo time step, s")
+    s.add_argument("--zenith-deg", type=float, help="zenith distance of the focal plane, deg")
+    s.add_argument("--axis", choices=("x", "y"), default="x", help="driven axis (default x)")
+    s.add_argument("--reverse", action="store_true", help="play the waveform backwards")
+    s.add_argument("--cycles", type=int, default=20, help="sawtooth cycles (default 20)")
+    s.add_argument("--json", action="store_true", help="print JSON instead of text")
+    s.set_defaults(func=run_stepsize)
+
+
+def stepsize_preset(args):
+    """The spine preset with the command line's overrides applied (validated)."""
+    from echidna_sim.design import load_spine_preset
+
+    preset = load_spine_preset(args.spine)
+    contact, drive, env = {}, {}, {}
+    if args.friction is not None:
+        contact["friction"] = _number("friction", args.friction, allow_zero=True)
+    if args.preload is not None:
+        contact["preload_n"] = _number("preload", args.preload)
+    if args.timestep_s is not None:
+        contact["timestep_s"] = _number("timestep-s", args.timestep_s)
+    for key, name in (("amplitude_um", "amplitude-um"), ("ramp_ms", "ramp-ms"),
+                      ("return_ms", "return-ms"), ("rate_hz", "rate-hz")):  # fmt: skip
+        value = getattr(args, key)
+        if value is not None:
+            drive[key] = _number(name, value)
+    if args.zenith_deg is not None:
+        env["zenith_deg"] = _number("zenith-deg", args.zenith_deg, allow_zero=True)
+    if ("ramp_ms" in drive or "return_ms" in drive) and "rate_hz" not in drive:
+        ramp = drive.get("ramp_ms", preset.drive.ramp_ms)
+        ret = drive.get("return_ms", preset.drive.return_ms)
+        if (ramp + ret) * 1e-3 * preset.drive.rate_hz > 1:
+            drive["rate_hz"] = 1e3 / (ramp + ret)  # no dwell when the waveform outgrows it
+    if drive.get("return_ms", preset.drive.return_ms) > drive.get("ramp_ms", preset.drive.ramp_ms):
+        raise InputError(
+            f"--return-ms ({drive.get('return_ms', preset.drive.return_ms)}) is slower than the "
+            f"ramp ({drive.get('ramp_ms', preset.drive.ramp_ms)} ms); a sawtooth cannot return "
+            "more slowly than it ramps"
+        )
+    for section, values in (("contact", contact), ("drive", drive), ("nonideal", env)):
+        if values:
+            preset = preset.replace(section, **values)
+    return preset
+
+
+def run_stepsize(args) -> int:
+    from echidna_sim.physics.stepsize import measure_step
+
+    if not 2 <= args.cycles <= 100000:
+        raise InputError(f"--cycles must be from 2 to 100000, got {args.cycles}")
+    preset = stepsize_preset(args)
+    r = measure_step(preset, axis=args.axis, reverse=args.reverse, cycles=args.cycles)
+    if args.json:
+        print(json.dumps(r.to_dict(), indent=2))
+        return 0
+    d = r.to_dict()
+    rel = d["relative_difference_to_reference"]
+    speed = r.step_um * r.rate_hz * 1e-3
+    lines = [
+        f"spine {r.preset}: axis {r.axis} {'reversed' if r.reverse else 'forward'} waveform, "
+        f"{r.cycles} cycles",
+        f"  friction {r.friction:g}, preload {r.preload_n:g} N, amplitude {r.amplitude_um:g} um, "
+        f"ramp {r.ramp_ms:g} ms, return {r.return_ms:g} ms, {r.rate_hz:g} Hz, "
+        f"time step {r.timestep_s:g} s",
+        f"  step per cycle  {r.step_um:+.4f} um at the tip ({r.step_urad:+.3f} urad), "
+        f"scatter {r.scatter_um:.4f} um; first cycle {r.first_step_um:+.4f} um",
+        f"  rigid Coulomb   {r.reference_step_um:+.4f} um"
+        + (
+            f" (MuJoCo differs by {100 * rel:.3f}%)"
+            if rel is not None and abs(r.reference_step_um) > 1e-3
+            else f" (MuJoCo differs by {abs(r.step_um - r.reference_step_um):.5f} um)"
+        ),
+        f"  tip speed       {speed:+.3f} mm/s; real-time factor {d['real_time_factor']:.2f}",
+    ]
+    if r.events:
+        lines.append("  MEASUREMENT INVALID: the spine was halted by a contact fault")
+        for e in r.events:
+            lines.append(
+                f"  CONTACT FAULT   {e['kind']} at t = {e['t_s']:.5f} s ({e['phase']}): normal "
+                f"force {e['normal_n']:.3g} N for a {e['preload_n']:.3g} N preload"
+            )
+    else:
+        lines.append("  contact         closed, normal force within band, every phase")
+    print("\n".join(lines))
+    return 0
+
+
+def add_position_parser(sub) -> None:
+    p = sub.add_parser("position", help="configure one pass physically by golf positioning")
+    p.add_argument("--allocation", required=True, help="folder written by 'echidna-sim allocate'")
+    p.add_argument("--pass", dest="pass_number", type=int, required=True, help="pass (1-based)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--spines", type=int, help="the N spines nearest the field centre")
+    group.add_argument(
+        "--region", type=float, nargs=3, metavar=("X", "Y", "R"), help="spines within R mm"
+    )
+    p.add_argument("--backend", choices=("mujoco", "fast"), default="mujoco")
+    p.add_argument("--scheme", choices=("golf", "naive"), default="golf")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument(
+        "--spine", help="spine preset, design or TOML (default: the allocation's design's spine)"
+    )
+    p.add_argument("--ideal", action="store_true", help="no spreads between spines")
+    p.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="NAME:I[,J..]",
+        help="inject a fault (stuck, dead_axis, weak) at selected-spine positions I, J",
+    )
+    p.add_argument("--zenith-deg", type=float, help="zenith distance of the focal plane, deg")
+    p.add_argument("--tolerance-um", type=float, default=10.0)
+    p.add_argument("--error-fraction", type=float, default=0.25, help="golf's e (default 0.25)")
+    p.add_argument(
+        "--golf-moves",
+        type=int,
+        default=0,
+        help="shorten only the first K moves (paper text: 2); 0 = every move (default)",
+    )
+    p.add_argument("--max-iterations", type=int, default=12)
+    p.add_argument("--metrology-noise-um", type=float, default=2.0, help="rms per axis")
+    p.add_argument("--dropout", type=float, default=0.01, help="chance a tip is not measured")
+    p.add_argument("--metrology-s", type=float, default=3.0, help="seconds per metrology step")
+    p.add_argument("--record-every", type=int, default=4, help="trajectory sample, cycles")
+    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--out", required=True, help="output folder")
+    p.set_defaults(func=run_position_command)
+
+
+def parse_faults(items: list[str]) -> dict[str, list[int]]:
+    from echidna_sim.physics.nonideal import FAULTS
+
+    out: dict[str, list[int]] = {}
+    for item in items:
+        name, sep, rest = item.partition(":")
+        if not sep or name not in FAULTS:
+            raise InputError(f"--fault {item!r}: expected NAME:I[,J..] with NAME in {FAULTS}")
+        try:
+            idx = [int(v) for v in rest.split(",") if v.strip()]
+        except ValueError:
+            raise InputError(f"--fault {item!r}: spine positions must be integers") from None
+        if not idx:
+            raise InputError(f"--fault {item!r}: give at least one spine position")
+        out.setdefault(name, []).extend(idx)
+    return out
+
+
+def run_position_command(args) -> int:
+    from echidna_sim.physics.golf import GolfSettings
+    from echidna_sim.physics.position import PositionConfig, run_position, write_position
+
+    for name in ("tolerance_um", "error_fraction", "metrology_s"):
+        _number(name.replace("_", "-"), getattr(args, name), allow_zero=name == "metrology_s")
+    _number("metrology-noise-um", args.metrology_noise_um, allow_zero=True)
+    _number("dropout", args.dropout, allow_zero=True)
+    if args.zenith_deg is not None:
+        _number("zenith-deg", args.zenith_deg, allow_zero=True)
+    out = check_out_dir(args.out, marker="positioning.json")
+    golf = GolfSettings(
+        scheme=args.scheme,
+        error_fraction=args.error_fraction,
+        tolerance_um=args.tolerance_um,
+        max_iterations=args.max_iterations,
+        metrology_noise_um=args.metrology_noise_um,
+        dropout=args.dropout,
+        metrology_s=args.metrology_s,
+        record_every=args.record_every,
+        golf_moves=args.golf_moves,
+    )
+    cfg = PositionConfig(
+        allocation=args.allocation,
+        pass_number=args.pass_number,
+        seed=args.seed,
+        backend=args.backend,
+        spines=args.spines,
+        region=tuple(args.region) if args.region else None,
+        spine_preset=args.spine,
+        golf=golf,
+        ideal=args.ideal,
+        faults=parse_faults(args.fault),
+        zenith_deg=args.zenith_deg,
+    )
+    run = run_position(cfg, progress=not args.no_progress)
+    write_position(run, out)
+    print(format_position(run))
+    return 0
+
+
+def format_position(run) -> str:
+    from echidna_sim.physics.position import positioning_dict
+
+    d = positioning_dict(run)
+    t = d["totals"]
+    fe, mf = t["final_error_um"], t["move_error_fraction"]
+    cfg = run.config
+    lines = [
+        f"pass {cfg.pass_number}: {t['spines']} spines ({t['allocated']} allocated, "
+        f"{t['parked']} parked, {t['disabled']} disabled), backend {cfg.backend}, "
+        f"scheme {cfg.golf.scheme}, spine {run.preset.name}",
+    ]
+    if t["allocated"]:
+        lines += [
+            f"within {cfg.golf.tolerance_um:g} um: {t['within_tolerance']} of {t['allocated']} "
+            f"({t['within_tolerance_pct']:.1f}%); final error median {fe['median']:.1f} um, "
+            f"p95 {fe['p95']:.1f} um, max {fe['max']:.1f} um",
+            f"iterations: median {t['iterations_median']:g}, max {t['iterations_max']}; "
+            f"instrument time to configure {t['instrument_seconds']:.1f} s "
+            f"(AESOP: 10 um in under 60 s)",
+        ]
+    if mf.get("n"):
+        lines.append(
+            f"move error / move length: median {mf['median']:.3f}, p95 {mf['p95']:.3f}, max "
+            f"{mf['max']:.3f}; above e = {cfg.golf.error_fraction:g}: "
+            f"{t['moves_above_error_fraction']} of {mf['n']} moves "
+            f"({t['moves_above_error_fraction_pct']:.1f}%"
+            + (
+                f"; of moves over {t['long_move_min_um']:.0f} um, "
+                f"{t['long_moves_above_error_fraction_pct']:.1f}%)"
+                if t["long_moves_above_error_fraction_pct"] is not None
+                else ")"
+            )
+        )
+    lines.append(
+        f"wall {t['wall_seconds']:.1f} s, simulated {t['simulated_seconds']:.2f} s, "
+        f"real-time factor {t['real_time_factor']:.3g}"
+    )
+    faulty = [s for s in d["spines"] if s["faults"]]
+    for s in faulty[:20]:
+        lines.append(f"  spine {s['spine']}: {', '.join(s['faults'])}")
+    if len(faulty) > 20:
+        lines.append(f"  ... and {len(faulty) - 20} more spines with faults")
+    lines += [f"warning: {w}" for w in d["warnings"]]
+    return "\n".join(lines)
+
+
+def add_check_parser(sub) -> None:
+    c = sub.add_parser("check", help="check a positioning run for collisions (FCL) vs envelopes")
+    c.add_argument("--positioning", required=True, help="folder written by 'echidna-sim position'")
+    c.add_argument("--allocation", required=True, help="the allocation folder it positioned")
+    c.add_argument(
+        "--error-fraction", type=float, help="judge envelopes of this e (default: the allocation's)"
+    )
+    c.add_argument(
+        "--path-slack-um",
+        type=float,
+        help="extra motion allowed between samples, um (default: two design steps)",
+    )
+    c.add_argument("--resolution-um", type=float, default=1.0, help="bisection limit, um")
+    c.add_argument("--out", required=True, help="output folder")
+    c.set_defaults(func=run_check_command)
+
+
+def run_check_command(args) -> int:
+    from echidna_sim.collide.check import CheckConfig, check_dict, run_check, write_check
+
+    if args.path_slack_um is not None:
+        _number("path-slack-um", args.path_slack_um, allow_zero=True)
+    _number("resolution-um", args.resolution_um)
+    out = check_out_dir(args.out, marker="check.json")
+    cfg = CheckConfig(
+        positioning=args.positioning,
+        allocation=args.allocation,
+        error_fraction=args.error_fraction,
+        path_slack_um=args.path_slack_um,
+        resolution_um=args.resolution_um,
+    )
+    run = run_check(cfg)
+    write_check(run, out)
+    d = check_dict(run)
+    c, n, m = d["confusion"], d["counts"], d["min_clearance_mm"]["all_pairs"]
+    print(
+        f"pass {d['parameters']['pass']}: {n['spines']} spines, {n['neighbour_pairs']} neighbour "
+        f"pairs x {n['samples']} samples ({n['pair_moves']} pair-moves); {n['collisions']} "
+        f"collisions"
+    )
+    print(
+        f"physics vs envelopes (e = {run.error_fraction:g}): collided though allowed (missed) "
+        f"{c['collided_allowed_missed']}, collided and forbidden {c['collided_forbidden']}, "
+        f"safe but forbidden {c['safe_forbidden_conservative']}, safe and allowed "
+        f"{c['safe_allowed']}"
+    )
+    if m.get("n"):
+        print(
+            f"minimum clearance: {m['min']:.3f} mm (1st percentile {m['p1']:.3f}, median "
+            f"{m['median']:.3f}); {n['undecided_intervals']} intervals went to FCL "
+            f"({n['fcl_distance_calls']} distance calls), {run.seconds['collision_check']:.2f} s"
+        )
+    return 1 if n["collisions"] else 0
+
+
+def _floats(name: str, text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise InputError(f"--{name} must be a comma-separated list of numbers") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise InputError(f"--{name} must be a comma-separated list of finite numbers")
+    return values
+
+
+def add_calibrate_parser(sub) -> None:
+    c = sub.add_parser("calibrate", help="calibrate the envelopes' error fraction against physics")
+    c.add_argument("--geometry", required=True, help="positioner preset or TOML")
+    c.add_argument("--catalog", required=True, help="'poisson' or a catalogue file")
+    c.add_argument("--field-deg", type=float, required=True)
+    c.add_argument("--passes", type=int, required=True)
+    c.add_argument("--seed", type=int, required=True)
+    c.add_argument("--error-fractions", default="0.05,0.11,0.18,0.25,0.34,0.43")
+    c.add_argument("--schemes", default="golf,naive")
+    c.add_argument("--spread-scales", default="1")
+    c.add_argument("--axes", default="2", help="drive axes to compare, e.g. 2,3")
+    c.add_argument("--permissive-e", type=float, default=0.05)
+    c.add_argument("--trials-per-sp", type=float, default=3e3, help="with reassignment moves")
+    c.add_argument("--no-progress", action="store_true")
+    c.add_argument("--out", required=True)
+    c.set_defaults(func=run_calibrate_command)
+
+
+def run_calibrate_command(args) -> int:
+    from echidna_sim.collide.calibrate import CalibrationConfig, run_calibration, write_calibration
+
+    _number("field-deg", args.field_deg)
+    if args.passes < 1:
+        raise InputError(f"--passes must be a positive integer, got {args.passes}")
+    out = check_out_dir(args.out, marker="calibration.json")
+    axes = _floats("axes", args.axes)
+    if any(a not in (2, 3) for a in axes):
+        raise InputError("--axes must list 2 and/or 3")
+    cfg = CalibrationConfig(
+        geometry=args.geometry,
+        catalog=args.catalog,
+        field_deg=args.field_deg,
+        passes=args.passes,
+        seed=args.seed,
+        error_fractions=_floats("error-fractions", args.error_fractions),
+        schemes=tuple(s.strip() for s in args.schemes.split(",") if s.strip()),
+        spread_scales=_floats("spread-scales", args.spread_scales),
+        axes=tuple(int(a) for a in axes),
+        permissive_e=args.permissive_e,
+        trials_per_sp=args.trials_per_sp,
+    )
+    result = run_calibration(cfg, progress=not args.no_progress)
+    write_calibration(result, out)
+    head = f"{'scheme':<7}{'spread':>7}{'axes':>5}{'e':>6}{'yield %':>9}{'pair-moves':>12}"
+    head += f"{'missed':>8}{'hit+forbid':>11}{'conservative':>13}{'safe+allowed':>13}"
+    print(head)
+    for r in result["rows"]:
+        print(
+            f"{r['scheme']:<7}{r['spread_scale']:>7g}{r['axes']:>5}{r['error_fraction']:>6g}"
+            f"{r['yield_pct']:>9.2f}{r['pair_moves']:>12}{r.get('collided_allowed_missed', 0):>8}"
+            f"{r.get('collided_forbidden', 0):>11}{r.get('safe_forbidden_conservative', 0):>13}"
+            f"{r.get('safe_allowed', 0):>13}"
+        )
+    for b in result["smallest_safe"]:
+        e = b["smallest_safe_error_fraction"]
+        rate = b["miss_rate_upper_95pct"]
+        print(
+            f"{b['scheme']}, spread x{b['spread_scale']:g}, {b['axes']} axes: smallest safe e = "
+            + (
+                f"{e:g} (yield {b['yield_pct_at_smallest']:.2f}%"
+                + (f"; miss rate < {rate:.1e} per allowed pair and pass at 95%)" if rate else ")")
+                if e is not None
+                else "none in the grid"
+            )
+        )
+    return 0

@@ -1,0 +1,134 @@
+"""Optics presets: the telescope beam, fibre, spectrograph, seeing and spine that set tilt losses.
+
+A design's ``[optics]`` (``echidna_sim.design``; the names ``desi`` and ``4most`` of before, or an
+optics TOML file of the old layout, still work), every value with its source in the file, parsed
+into a frozen dataclass that validates itself.  Degrees and arcsec only here, at the boundary;
+the properties give radians and um.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+from allocator.errors import InputError
+
+__all__ = [
+    "OpticsPreset",
+    "FOCUS_MODES",
+    "NOISE_REGIMES",
+    "optics_from_dict",
+]
+
+# 'best': the focus that maximises the mean aperture throughput over the field's fibres;
+# 'rms': in focus at the rms tilt (which minimises the rms defocus, since defocus ~ tilt^2);
+# 'home': in focus for an untilted spine.
+FOCUS_MODES = ("best", "rms", "home")
+# See optics.py (sn_factor): which noise the lost light is measured against.
+NOISE_REGIMES = ("sky", "background", "source")
+
+_SECTIONS = {
+    "telescope": ("focal_ratio", "obstruction", "plate_scale_um_per_arcsec"),
+    "fibre": ("core_diameter_um", "frd_sigma_deg"),
+    "spectrograph": ("collimator_focal_ratio",),
+    "seeing": ("fwhm_arcsec", "moffat_beta"),
+    "spine": ("length_mm", "patrol_radius_mm"),
+    "focus": ("mode",),
+    "noise": ("regime",),
+}
+
+
+@dataclass(frozen=True)
+class OpticsPreset:
+    name: str
+    focal_ratio: float
+    obstruction: float
+    plate_scale_um_per_arcsec: float
+    core_diameter_um: float
+    frd_sigma_deg: float
+    collimator_focal_ratio: float
+    fwhm_arcsec: float
+    moffat_beta: float
+    length_mm: float
+    patrol_radius_mm: float
+    mode: str = "best"
+    regime: str = "sky"
+    description: str = ""
+    source: str = ""
+
+    def __post_init__(self):
+        where = f"optics preset {self.source or self.name!r}"
+        for key in (
+            "focal_ratio",
+            "plate_scale_um_per_arcsec",
+            "core_diameter_um",
+            "collimator_focal_ratio",
+            "fwhm_arcsec",
+            "length_mm",
+            "patrol_radius_mm",
+        ):
+            _check(where, key, getattr(self, key), lambda v: v > 0, "a positive number")
+        _check(where, "obstruction", self.obstruction, lambda v: 0 <= v < 1, "in [0, 1)")
+        _check(where, "frd_sigma_deg", self.frd_sigma_deg, lambda v: 0 <= v < 10, "in [0, 10)")
+        _check(where, "moffat_beta", self.moffat_beta, lambda v: v > 1, "above 1")
+        if self.focal_ratio < 0.6 or self.collimator_focal_ratio < 0.6:
+            raise InputError(f"{where}: focal ratios below f/0.6 have no real cone (NA > 0.83)")
+        if self.patrol_radius_mm >= 0.2 * self.length_mm:
+            raise InputError(f"{where}: patrol_radius_mm must be under 20% of length_mm")
+        if self.mode not in FOCUS_MODES:
+            raise InputError(f"{where}: focus.mode must be one of {FOCUS_MODES}, got {self.mode!r}")
+        if self.regime not in NOISE_REGIMES:
+            raise InputError(
+                f"{where}: noise.regime must be one of {NOISE_REGIMES}, got {self.regime!r}"
+            )
+
+    @property
+    def frd_sigma_rad(self) -> float:
+        return math.radians(self.frd_sigma_deg)
+
+    @property
+    def seeing_fwhm_um(self) -> float:
+        return self.fwhm_arcsec * self.plate_scale_um_per_arcsec
+
+    @property
+    def max_tilt_rad(self) -> float:
+        """The spine's reach: the tip on a sphere of radius L, r = L sin(theta)."""
+        return math.asin(self.patrol_radius_mm / self.length_mm)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _check(where, key, value, ok, what):
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InputError(f"{where}: {key} must be a number, got {value!r}")
+    if not ok(value):
+        raise InputError(f"{where}: {key} must be {what}, got {value!r}")
+
+
+def optics_from_dict(raw: dict, name: str, source: str) -> OpticsPreset:
+    unknown = sorted(set(raw) - set(_SECTIONS) - {"description"})
+    if unknown:
+        raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
+    values = {}
+    for section, keys in _SECTIONS.items():
+        got = raw.get(section, {})
+        if not isinstance(got, dict):
+            raise InputError(f"{source}: [{section}] must be a table")
+        bad = sorted(set(got) - set(keys))
+        if bad:
+            raise InputError(f"{source}: unknown key(s) in [{section}]: {', '.join(bad)}")
+        values.update(got)
+    required = {f.name for f in fields(OpticsPreset)} - {
+        "name",
+        "mode",
+        "regime",
+        "description",
+        "source",
+    }
+    missing = sorted(required - set(values))
+    if missing:
+        raise InputError(f"{source}: missing key(s) {', '.join(missing)}")
+    return OpticsPreset(
+        name=name, description=str(raw.get("description", "")), source=source, **values
+    )

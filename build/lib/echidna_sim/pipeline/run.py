@@ -1,0 +1,283 @@
+"""``echidna-sim run``: catalogue -> allocate -> position -> check -> losses -> report.
+
+Stages (each a folder under the output, resumable, see ``stages``):
+
+    allocation       the annealing allocation of every pass (``allocator.run_allocation``)
+    position-patch   MuJoCo golf positioning of the ``patch_spines`` spines nearest the centre
+    position-field   the fast move model on every spine of the pass
+    check-patch      FCL collision check of the patch against the allocator's envelopes
+    check-field      the same over the whole field
+    losses           tilt, FRD and defocus losses (real tips of the field run, else the patch's)
+    report           ``report.html``, one self-contained file
+
+``run_pipeline`` returns the verdict (``verdict``): yield, collision safety and light lost.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from echidna_sim import artifacts
+from echidna_sim.pipeline.plan import RunPlan, allocation_config, preflight
+from echidna_sim.pipeline.stages import (
+    STAGES,
+    StageRunner,
+    digest,
+    file_digest,
+    sweep_temporaries,
+    write_text_atomic,
+)
+from echidna_sim.pipeline.verdict import verdict
+
+__all__ = ["STAGES", "run_pipeline"]
+
+
+def _write_allocation(cfg: dict, progress: bool, max_memory_gb):
+    def write(folder: Path) -> None:
+        from allocator import run_allocation
+        from allocator.outputs import write_allocation
+
+        run = run_allocation(allocation_config(cfg), progress=progress,
+                             max_memory_gb=max_memory_gb)  # fmt: skip
+        write_allocation(run, folder)
+
+    return write
+
+
+def _write_position(cfg: dict, allocation: Path, backend: str, progress: bool):
+    def write(folder: Path) -> None:
+        from echidna_sim.physics.golf import GolfSettings
+        from echidna_sim.physics.position import PositionConfig, run_position, write_position
+
+        p = cfg["position"]
+        golf = GolfSettings(
+            scheme=p["scheme"],
+            error_fraction=p["error_fraction"],
+            tolerance_um=p["tolerance_um"],
+            max_iterations=p["max_iterations"],
+            metrology_noise_um=p["metrology_noise_um"],
+            dropout=p["dropout"],
+            golf_moves=p["golf_moves"],
+        )
+        pc = PositionConfig(
+            allocation=str(allocation),
+            pass_number=p["pass"],
+            seed=p["seed"],
+            backend=backend,
+            spines=p["patch_spines"] if backend == "mujoco" else None,
+            spine_preset=p["spine"],
+            golf=golf,
+        )
+        options = {"spread_scale": p["spread_scale"]} if backend == "fast" else None
+        write_position(run_position(pc, progress=progress, fast_options=options), folder)
+
+    return write
+
+
+def _write_check(cfg: dict, allocation: Path, positioning: Path):
+    def write(folder: Path) -> None:
+        from echidna_sim.collide.check import CheckConfig, run_check, write_check
+
+        c = cfg["check"]
+        cc = CheckConfig(
+            positioning=str(positioning),
+            allocation=str(allocation),
+            path_slack_um=c["path_slack_um"],
+            resolution_um=c["resolution_um"],
+        )
+        write_check(run_check(cc), folder)
+
+    return write
+
+
+def _write_losses(cfg: dict, allocation: Path, positioning: Path):
+    def write(folder: Path) -> None:
+        from echidna_sim.optics.losses import LossesConfig, run_losses, write_losses
+
+        lc = cfg["losses"]
+        write_losses(
+            run_losses(
+                LossesConfig(
+                    allocation=str(allocation),
+                    optics=lc["optics"],
+                    positioning=str(positioning),
+                    focus=lc["focus"],
+                    noise=lc["noise"],
+                )
+            ),
+            folder,
+        )
+
+    return write
+
+
+def _files(paths: dict) -> dict:
+    """Content digests of those of ``paths`` that are files (a catalogue, a positioner or optics
+    TOML): editing the file re-runs the stage, whatever its name."""
+    return {k: file_digest(v) for k, v in paths.items() if v is not None and Path(v).is_file()}
+
+
+def _position_parameters(cfg: dict, backend: str) -> dict:
+    """The ``[position]`` keys a backend's stage uses: toggling the other stage, or a key only
+    the other backend reads, does not re-run this one."""
+    p = dict(cfg["position"])
+    p.pop("field")
+    if backend == "mujoco":
+        p.pop("spread_scale")
+    else:
+        p.pop("patch_spines")
+    return p
+
+
+def _allocation_parameters(cfg: dict) -> dict:
+    """The allocation's key: the sections that decide it (a memory limit does not)."""
+    out = {k: dict(cfg[k]) for k in ("catalog", "positioner", "allocate")}
+    out["allocate"].pop("max_memory_gb", None)
+    return out
+
+
+def run_pipeline(
+    cfg: dict,
+    out: str | Path,
+    progress: bool = True,
+    config_text: str = "",
+    report: bool = True,
+    log=print,
+    plan: RunPlan | None = None,
+    max_memory_gb: float | None = None,
+) -> dict:
+    """Run (or resume) every stage of ``cfg`` under ``out``; returns the verdict.
+
+    ``plan`` is ``preflight``'s (made when none is given), before ``out`` is touched; then the
+    folder is owned through ``run_folder.RunFolder`` (locked, judged, and removed on a failure
+    only when this run made it and no stage finished)."""
+    from echidna_sim.pipeline.run_folder import RunFolder
+
+    plan = plan or preflight(cfg)
+    with RunFolder(out) as folder:
+        return _run_stages(cfg, folder, plan, progress, config_text, report, log, max_memory_gb)
+
+
+def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, log, max_memory_gb):
+    from tqdm import tqdm
+
+    from allocator.resources import check_memory
+
+    limit = max_memory_gb if max_memory_gb is not None else cfg["allocate"].get("max_memory_gb")
+    names = [n for n in plan.stages if report or n != "report"]
+    bar = tqdm(total=len(names), desc="echidna-sim run", unit="stage", disable=not progress)
+
+    def say(line: str) -> None:
+        if log is not None:
+            (bar.write if progress else log)(line)
+
+    def done(rec):
+        bar.update(1)
+        say(f"stage {rec.name}: " + ("up to date, skipped" if rec.skipped
+                                     else f"done in {rec.seconds:.1f} s"))  # fmt: skip
+
+    for name, why in plan.skipped.items():
+        if report or name != "report":
+            say(f"stage {name}: not run, {why}")
+    sweep_temporaries(out, list(STAGES), say)
+    runner = StageRunner(out, done, say)
+    alloc_inputs = _files({"catalogue": cfg["catalog"]["source"],
+                           "geometry": cfg["positioner"]["geometry"]})  # fmt: skip
+    alloc_params = _allocation_parameters(cfg)
+
+    def read_alloc(folder):
+        return artifacts.read_allocation(folder, full=True)
+
+    if plan.resources is not None and not runner.up_to_date(
+        "allocation", alloc_params, alloc_inputs, read_alloc
+    ):
+        check_memory(plan.resources, limit)  # before anything of the folder is changed
+    record = json.dumps({"config": cfg, "stages": names, "skipped": plan.skipped}, indent=2,
+                        default=str) + "\n"  # fmt: skip
+    write_text_atomic(out / "run.json", record)
+    try:
+        a = runner.run(
+            "allocation", alloc_params, alloc_inputs,
+            _write_allocation(cfg, progress, limit), read_alloc,
+        )  # fmt: skip
+        positioned = {}
+        for backend, name in (("mujoco", "position-patch"), ("fast", "position-field")):
+            if name in names:
+                positioned[name] = runner.run(
+                    name,
+                    _position_parameters(cfg, backend),
+                    {"allocation": a.outputs_digest},
+                    _write_position(cfg, a.folder, backend, progress),
+                    lambda f: _read_matched_positioning(f, a.artifact),
+                )
+        for pname, cname in (("position-patch", "check-patch"), ("position-field", "check-field")):
+            if cname in names:
+                pos = positioned[pname]
+                runner.run(
+                    cname,
+                    cfg["check"],
+                    {"allocation": a.outputs_digest, "positioning": pos.outputs_digest},
+                    _write_check(cfg, a.folder, pos.folder),
+                    lambda f, pos=pos: artifacts.read_check(f, pos.artifact),
+                )
+        if "losses" in names:
+            tips = positioned.get("position-field") or positioned["position-patch"]
+            runner.run(
+                "losses",
+                cfg["losses"],
+                {"allocation": a.outputs_digest, "positioning": tips.outputs_digest}
+                | _files({"optics": cfg["losses"]["optics"]}),
+                _write_losses(cfg, a.folder, tips.folder),
+                lambda f: artifacts.read_losses(f, a.artifact),
+            )
+        if report:
+            from echidna_sim.pipeline.report import write_report
+
+            inputs = {n: r.outputs_digest for n, r in runner.records.items()}
+            found = {n: r.artifact for n, r in runner.records.items()}
+            rep = runner.run(
+                "report",
+                {"report": cfg["report"], "config_text": _config_digest(config_text)},
+                inputs,
+                lambda folder: write_report(out, folder, cfg, config_text, found, names),
+                artifacts.read_report,
+            )
+            _publish_report(out, rep.artifact, say)
+    finally:
+        bar.close()
+    return verdict(out, cfg, {n: r.artifact for n, r in runner.records.items()}, names)
+
+
+def _config_digest(config_text: str) -> str:
+    """The report's key for the configuration it shows as given: its TOML content (not its
+    layout or comments), less the memory limit, which is part of no stage's key."""
+    import tomllib
+
+    try:
+        raw = tomllib.loads(config_text)
+    except tomllib.TOMLDecodeError:  # not from a file (an API caller's text): as it is
+        return digest(config_text)
+    raw.get("allocate", {}).pop("max_memory_gb", None)
+    return digest(raw)
+
+
+def _read_matched_positioning(folder: Path, alloc) -> artifacts.Positioning:
+    pos = artifacts.read_positioning(folder)
+    artifacts.match_positioning(alloc, pos)
+    return pos
+
+
+def _publish_report(out: Path, text: str, say) -> None:
+    """``OUT/report.html``: the report stage's verified copy, rewritten when it differs."""
+    top = out / "report.html"
+    try:
+        same = top.is_file() and top.read_text() == text
+    except (OSError, UnicodeDecodeError):
+        same = False
+    if not same:
+        if top.exists():
+            say("report.html does not verify (differs from report/report.html); rewritten")
+        write_text_atomic(top, text)
+
+

@@ -1,0 +1,52 @@
+"""One validating reader per artifact: every command and every stage reads its files through here.
+
+A reader checks content, not only presence: the columns and their dtypes, finite values, ranges,
+row counts against the folder's own ``summary.json``, and consistency across the files of a
+folder (spine ids and passes of ``allocation.fits`` against ``homes.fits``, TARGETIDs against
+``targets.fits``, the homes an allocation row carries against its spine's home).  Anything wrong
+raises ``InputError`` with one line naming the file and the column or key; library warnings
+(astropy's on a truncated FITS file) are silenced around the reads, so the error is the only line.
+
+    read_allocation(folder)         summary.json, homes.fits, allocation.fits, targets.fits
+                                    (``full=True``: also candidates.fits and conflicts.npz)
+    read_positioning(folder)        positioning.json and trajectories.npz
+    match_positioning(alloc, pos)   a positioning against the allocation it says it positions
+    read_check(folder, pos)         check.json, pairs.fits, collisions.fits
+    read_losses(folder, alloc)      losses.json, losses.fits, losses_summary.ecsv
+    read_report(folder)             report.html
+    read_run_record(out)            run.json
+
+Digests recorded by the stages (``pipeline.stages``) are a second line of defence; these
+readers are the first.
+"""
+
+from echidna_sim.artifacts._io import Column, quiet, read_json, read_table
+from echidna_sim.artifacts.allocation import AllocationFolder, read_allocation
+from echidna_sim.artifacts.check import CheckFolder, read_check
+from echidna_sim.artifacts.losses import LossesFolder, read_losses
+from echidna_sim.artifacts.positioning import (
+    TRAJECTORY_KEYS,
+    Positioning,
+    match_positioning,
+    read_positioning,
+)
+from echidna_sim.artifacts.run import read_report, read_run_record
+
+__all__ = [
+    "Column",
+    "AllocationFolder",
+    "Positioning",
+    "CheckFolder",
+    "LossesFolder",
+    "quiet",
+    "read_json",
+    "read_table",
+    "read_allocation",
+    "read_positioning",
+    "match_positioning",
+    "read_check",
+    "read_losses",
+    "read_report",
+    "read_run_record",
+    "TRAJECTORY_KEYS",
+]

@@ -1,0 +1,271 @@
+"""The allocator's commands: ``allocate``, ``mock`` and ``presets``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from allocator import InputError
+from echidna_sim.cli._common import check_memory_limit, check_out_dir
+
+__all__ = ["add_allocate_parser", "add_mock_parser", "add_presets_parser", "format_yields"]
+
+
+def add_allocate_parser(sub) -> None:
+    a = sub.add_parser("allocate", help="allocate fibres to targets by simulated annealing")
+    a.add_argument("--geometry", required=True, help="preset name or positioner TOML file")
+    a.add_argument(
+        "--catalog",
+        required=True,
+        help="'poisson', a built-in mock ('desi-mock', '4most-high', '4most-low') or a "
+        "FITS/ECSV/CSV catalogue",
+    )
+    a.add_argument(
+        "--field-deg", type=float, help="side of the square field, degrees (default: the preset's)"
+    )
+    a.add_argument("--passes", type=int, help="number of passes (default: the preset's)")
+    a.add_argument("--seed", type=int, required=True, help="random seed (non-negative integer)")
+    a.add_argument(
+        "--trials-per-sp",
+        type=float,
+        default=1e5,
+        help="annealing trials per spine x pass (default 1e5, the paper's)",
+    )
+    a.add_argument(
+        "--beta-end",
+        type=float,
+        help="final 1/T of the linear schedule (default 10, or 20 with --reassign; "
+        "see allocator.anneal)",
+    )
+    a.add_argument(
+        "--reassign", action="store_true", help="allow direct reassignment moves (paper footnote 2)"
+    )
+    a.add_argument(
+        "--no-quench",
+        action="store_true",
+        help="skip the final fill of fibres left parked by the schedule",
+    )
+    a.add_argument(
+        "--exact",
+        action="store_true",
+        help="also solve the exact optimum by MILP (small fields) and write the gap",
+    )
+    a.add_argument(
+        "--exact-time-limit-s",
+        type=float,
+        default=300.0,
+        help="time limit of the MILP, seconds (default 300)",
+    )
+    a.add_argument("--disabled", help="file listing disabled spine indices (text, one per line)")
+    a.add_argument(
+        "--exclusion-reading",
+        choices=("separation", "radius"),
+        default="separation",
+        help="the paper's exclusion radius as min separation, or as keep-out radius",
+    )
+    a.add_argument(
+        "--error-fraction",
+        type=float,
+        help="maximum move error e as a fraction of the move (default: the preset's)",
+    )
+    a.add_argument(
+        "--dither",
+        choices=("none", "r2", "random"),
+        help="home dither scheme between passes (default: the preset's)",
+    )
+    a.add_argument(
+        "--tilt-weight",
+        choices=("none", "quadratic", "half-quadratic"),
+        default="none",
+        help="tilt term of the merit (paper section 6)",
+    )
+    a.add_argument(
+        "--tilt-reading",
+        choices=("dwell", "greedy"),
+        default="dwell",
+        help="how the tilt term acts: on the merit a fibre holds only (dwell, default), or also on "
+        "the choice of target (greedy)",
+    )
+    a.add_argument(
+        "--max-memory-gb",
+        type=float,
+        help="refuse an allocation estimated above this memory, GiB (default: the memory "
+        "available at start)",
+    )
+    a.add_argument("--no-progress", action="store_true", help="no progress bar")
+    a.add_argument("--out", required=True, help="output folder")
+    a.set_defaults(func=run_allocate_command)
+
+
+def add_presets_parser(sub) -> None:
+    p = sub.add_parser("presets", help="list the positioner presets with their parameters")
+    p.set_defaults(func=run_presets_command)
+
+
+def add_mock_parser(sub) -> None:
+    mk = sub.add_parser("mock", help="write a built-in mock catalogue as a FITS target table")
+    mk.add_argument("--catalog", required=True, choices=("desi-mock", "4most-high", "4most-low"))
+    mk.add_argument("--geometry", required=True, help="preset name or positioner TOML file")
+    mk.add_argument("--field-deg", type=float, help="square field side (default: the preset's)")
+    mk.add_argument("--passes", type=int, help="passes (default: the preset's)")
+    mk.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    mk.add_argument("--ra-cen", type=float, default=150.0, help="field centre RA, deg")
+    mk.add_argument("--dec-cen", type=float, default=2.0, help="field centre Dec, deg")
+    mk.add_argument("--out", required=True, help="output FITS file")
+    mk.set_defaults(func=run_mock_command)
+
+
+def _read_disabled(path: str) -> tuple[int, ...]:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{path}: no such disabled-spines file")
+    out = []
+    for n, line in enumerate(p.read_text().splitlines(), start=1):
+        text = line.split("#", 1)[0].strip()
+        if not text:
+            continue
+        for token in text.replace(",", " ").split():
+            try:
+                value = int(token)
+            except ValueError:
+                raise InputError(f"{path}: line {n}: {token!r} is not a spine index") from None
+            if not 0 <= value < 10**7:
+                raise InputError(f"{path}: line {n}: spine index {value} is out of range")
+            out.append(value)
+    return tuple(out)
+
+
+def run_allocate_command(args) -> int:
+    from allocator import AllocationConfig, AnnealSettings, MeritModel, run_allocation
+    from allocator.outputs import write_allocation
+
+    limit = check_memory_limit(args.max_memory_gb)
+    for name in ("field_deg", "error_fraction", "exact_time_limit_s"):
+        value = getattr(args, name)
+        if value is not None and not (value == value and value > 0 and value != float("inf")):
+            raise InputError(f"--{name.replace('_', '-')} must be a positive number, got {value}")
+    if args.error_fraction is not None and not args.error_fraction < 1:
+        raise InputError("--error-fraction must be below 1")
+    out = check_out_dir(args.out)
+    cfg = AllocationConfig(
+        geometry=args.geometry,
+        catalog=args.catalog,
+        field_deg=args.field_deg,
+        passes=args.passes,
+        seed=args.seed,
+        anneal=AnnealSettings(
+            trials_per_sp=args.trials_per_sp,
+            beta_end=args.beta_end,
+            reassign=args.reassign,
+            quench=not args.no_quench,
+        ),
+        merit=MeritModel(tilt_weight=args.tilt_weight, tilt_reading=args.tilt_reading),
+        exact=args.exact,
+        exact_time_limit_s=args.exact_time_limit_s,
+        disabled=_read_disabled(args.disabled) if args.disabled else (),
+        exclusion_reading=args.exclusion_reading,
+        error_fraction=args.error_fraction,
+        dither=args.dither,
+    )
+    run = run_allocation(cfg, progress=not args.no_progress, max_memory_gb=limit)
+    write_allocation(run, out)
+    print(format_yields(run))
+    return 0
+
+
+def format_yields(run) -> str:
+    """The yield table printed after an allocation."""
+    y, b = run.yields, run.bounds
+    lines = [
+        f"{run.config.geometry}: {run.homes.n_spines} spines x {run.homes.n_passes} passes, "
+        f"{run.catalog.n_targets} targets, {run.candidates.n} candidates, "
+        f"{run.conflicts.a.size} conflict pairs",
+        f"{'class':<16}{'targets':>9}{'obs wanted':>12}{'obs made':>10}{'yield %':>9}",
+    ]
+    rows = list(y["by_class"].items()) + [("TOTAL", y["total"])]
+    for name, r in rows:
+        lines.append(
+            f"{name:<16}{r['targets']:>9}{r['observations_desired']:>12}"
+            f"{r['observations_made']:>10}{r['target_yield_pct']:>9.2f}"
+        )
+    for name, r in y["by_spine_type"].items():
+        lines.append(f"fibre yield {name}: {r['fibre_yield_pct']:.2f}% of {r['fibres']} fibres")
+    lines.append(f"unreachable targets: {y['total']['unreachable_targets']}")
+    lines.append(
+        f"upper bound (max-flow{', LP' if 'lp' in b else ''}): "
+        f"{b['upper_bound_target_yield_pct']:.2f}%"
+    )
+    if "exact" in b:
+        ex = b["exact"]
+        state = "optimal" if ex["optimal"] else f"not proven optimal ({ex['status']})"
+        lines.append(
+            f"exact optimum (MILP, {state}): {ex['target_yield_pct']:.2f}%; annealing "
+            f"is {ex['gap_relative_pct']:.2f}% below it"
+        )
+    r = run.result
+    lines.append(f"annealing: {r.n_trials:.3g} trials, {r.trials_per_second / 1e6:.1f} M trials/s")
+    return "\n".join(lines)
+
+
+def run_mock_command(args) -> int:
+    import os
+
+    import numpy as np
+
+    from allocator import AllocationConfig, build_homes
+    from allocator.mock_catalogs import mock_table
+    from allocator.pipeline import make_mock, resolve_positioner
+
+    if not (-90 < args.dec_cen < 90 and np.isfinite(args.ra_cen)):
+        raise InputError("--dec-cen must lie in (-90, 90) and --ra-cen be finite")
+    if args.seed < 0:
+        raise InputError(f"--seed must be a non-negative integer, got {args.seed}")
+    out = Path(args.out)
+    if out.suffix.lower() not in (".fits", ".fit"):
+        raise InputError(f"--out {out}: give a .fits file name")
+    cfg = AllocationConfig(geometry=args.geometry, catalog=args.catalog, seed=args.seed)
+    pos = resolve_positioner(cfg)
+    field = pos.field_deg if args.field_deg is None else args.field_deg
+    passes = pos.passes if args.passes is None else args.passes
+    homes = build_homes(pos, field, passes, np.random.default_rng(args.seed))
+    mock = make_mock(args.catalog, pos, homes, args.seed)
+    table = mock_table(
+        mock, pos.type_names, pos.plate_scale_mm_per_arcsec, args.ra_cen, args.dec_cen
+    )
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    try:
+        table.write(tmp, format="fits", overwrite=True)
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    print(
+        f"{args.catalog}: {len(table)} targets, {int(table['NUMOBS_TRUE'].sum())} observations "
+        f"wanted, written to {out}"
+    )
+    return 0
+
+
+def run_presets_command(args) -> int:
+    from allocator import load_positioner, preset_names
+
+    keys = (
+        "kind",
+        "pitch_mm",
+        "patrol_radius_mm",
+        "exclusion_mm",
+        "spine_length_mm",
+        "passes",
+        "field_deg",
+        "move_error_fraction",
+        "dither",
+    )
+    print(f"{'preset':<16}" + "".join(f"{k:>20}" for k in keys) + f"{'spine types':>22}")
+    for name in preset_names():
+        pos = load_positioner(name)
+        types = (
+            ":".join(f"{t.name}" for t in pos.spine_types)
+            + " = "
+            + ":".join(f"{t.weight:g}" for t in pos.spine_types)
+        )
+        print(f"{name:<16}" + "".join(f"{getattr(pos, k)!s:>20}" for k in keys) + f"{types:>22}")
+        print(f"{'':<16}{pos.description}")
+    return 0

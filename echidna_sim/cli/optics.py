@@ -1,0 +1,128 @@
+"""The optics subcommands of ``echidna-sim``: ``losses`` (a whole allocation) and ``optics`` (a
+table of tilts)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+
+from allocator import InputError
+from echidna_sim.cli._common import check_out_dir
+
+__all__ = ["add_losses_parser", "run_losses_command", "add_optics_parser", "run_optics_command"]
+
+
+def add_losses_parser(sub) -> None:
+    s = sub.add_parser("losses", help="tilt, FRD and defocus losses of an allocation")
+    s.add_argument(
+        "--allocation", required=True, help="an allocation folder (echidna-sim allocate)"
+    )
+    s.add_argument(
+        "--positioning",
+        help="a positioning folder of one of its passes: its final tips replace the requested ones",
+    )
+    s.add_argument(
+        "--optics",
+        help="optics preset (desi, 4most), a design's name or a TOML file (default: the "
+        "allocation's design's optics, recorded as overridden when given)",
+    )
+    s.add_argument("--focus", choices=("best", "rms", "home"), help="focus (default: preset's)")
+    s.add_argument(
+        "--noise", choices=("sky", "background", "source"), help="noise regime (default: preset's)"
+    )
+    s.add_argument("--out", required=True, help="output folder")
+    s.set_defaults(func=run_losses_command)
+
+
+def run_losses_command(args) -> int:
+    from echidna_sim.optics.losses import LossesConfig, format_losses, run_losses, write_losses
+
+    out = check_out_dir(args.out, marker="losses.json")
+    cfg = LossesConfig(
+        allocation=args.allocation,
+        optics=args.optics,
+        positioning=args.positioning,
+        focus=args.focus,
+        noise=args.noise,
+    )
+    result = run_losses(cfg)
+    write_losses(result, out)
+    print(format_losses(result["report"]))
+    return 0
+
+
+def add_optics_parser(sub) -> None:
+    s = sub.add_parser("optics", help="FRD and defocus throughput for a list of tilts")
+    s.add_argument("--optics", required=True, help="optics preset (desi, 4most) or TOML file")
+    s.add_argument("--tilt-deg", required=True, help="comma-separated spine tilts, degrees")
+    s.add_argument("--frd-sigma-deg", type=float, help="intrinsic FRD sigma, deg (override)")
+    s.add_argument("--obstruction", type=float, help="central obstruction, linear (override)")
+    s.add_argument(
+        "--focus",
+        choices=("best", "rms", "home"),
+        help="focus for a field of n(t) = 4t(1-t^2) tilts (default: preset's)",
+    )
+    s.add_argument("--json", action="store_true", help="print JSON instead of text")
+    s.set_defaults(func=run_optics_command)
+
+
+def _tilts(text: str) -> np.ndarray:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError("--tilt-deg must be a comma-separated list of numbers") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise InputError("--tilt-deg must be a comma-separated list of finite numbers")
+    if any(v < 0 for v in values):
+        raise InputError("--tilt-deg: tilts must not be negative")
+    return np.radians(values)
+
+
+def run_optics_command(args) -> int:
+    from echidna_sim.design import load_optics_preset
+    from echidna_sim.optics.model import optics_table
+
+    preset = load_optics_preset(args.optics)
+    theta = _tilts(args.tilt_deg)
+    changes = {}
+    if args.frd_sigma_deg is not None:
+        if not (math.isfinite(args.frd_sigma_deg) and 0 <= args.frd_sigma_deg < 10):
+            raise InputError(f"--frd-sigma-deg must be in [0, 10), got {args.frd_sigma_deg}")
+        changes["frd_sigma_deg"] = args.frd_sigma_deg
+    if args.obstruction is not None:
+        if not (math.isfinite(args.obstruction) and 0 <= args.obstruction < 1):
+            raise InputError(f"--obstruction must be in [0, 1), got {args.obstruction}")
+        changes["obstruction"] = args.obstruction
+    if changes:
+        preset = dataclasses.replace(preset, **changes)
+    d = optics_table(preset, theta, args.focus)
+    if args.json:
+        print(json.dumps(d, indent=2, allow_nan=False))
+        return 0
+    o = d["optics"]
+    print(
+        f"optics {o['name']}: f/{o['focal_ratio']:g} beam, obstruction {o['obstruction']:g}, "
+        f"f/{o['collimator_focal_ratio']:g} collimator, FRD sigma {o['frd_sigma_deg']:g} deg; "
+        f'{o["core_diameter_um"]:g} um core, seeing {o["fwhm_arcsec"]:g}" (Moffat beta '
+        f"{o['moffat_beta']:g}); spine {o['length_mm']:g} mm, reach {d['max_tilt_deg']:.3f} deg"
+    )
+    print(
+        f"focus '{d['focus_mode']}': {d['focus_um']:.1f} um below the untilted surface "
+        f"(field n(t) = 4t(1-t^2)); untilted FRD throughput {d['frd_throughput_untilted']:.5f}, "
+        f"in-focus aperture throughput {d['aperture_throughput_in_focus']:.5f}"
+    )
+    print(
+        f"{'tilt deg':>9}{'t':>7}{'FRD T':>10}{'defocus um':>12}{'defocus T':>11}"
+        f"{'relative T':>12}{'S/N loss %':>12}{'speed loss %':>14}   ({d['noise_regime']})"
+    )
+    for r in d["tilts"]:
+        print(
+            f"{r['tilt_deg']:>9.3f}{r['tilt_fraction']:>7.3f}{r['frd_throughput']:>10.5f}"
+            f"{r['defocus_um']:>12.1f}{r['defocus_throughput']:>11.5f}"
+            f"{r['relative_throughput']:>12.5f}{100 * r['sn_loss']:>12.3f}"
+            f"{100 * r['speed_loss']:>14.3f}"
+        )
+    return 0

@@ -1,0 +1,121 @@
+"""Online step calibration: each spine's tip step per cycle for every drive direction, learned
+from the metrology by recursive least squares, and the inverse that turns a requested move into
+cycle counts.
+
+Model: a move of ``n`` cycles (vector over the drive directions) displaces the tip by
+``S @ n`` (um), with ``S`` the 2 x D matrix of step vectors (column j: the tip step of one cycle
+in direction j).  Learning ``S`` (not just a gain) captures non-orthogonal axes and the + / -
+asymmetry.  Both rows of ``S`` share the regressor ``n``, so one covariance ``P`` (D x D) per
+spine serves both; the prior is the nominal design step with a fractional uncertainty
+``prior_sigma`` relative to the metrology noise of a displacement.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["StepCalibration", "direction_pairs", "design_step_matrix"]
+
+
+def design_step_matrix(step_um: float, axes: int, n: int) -> np.ndarray:
+    """[n, 2, D] design step vectors: ``step_um`` along each nominal axis, + and - directions
+    (direction j drives axis j // 2, + for even j); the calibration's starting point."""
+    from echidna_sim.physics.nonideal import nominal_axis_angles
+
+    cols = []
+    for a in nominal_axis_angles(axes):
+        t = np.array([np.cos(a), np.sin(a)])
+        cols += [step_um * t, -step_um * t]
+    return np.tile(np.stack(cols, axis=1), (n, 1, 1))
+
+
+def direction_pairs(axes: int) -> np.ndarray:
+    """Pairs (j1, j2) of drive directions on different axes, [K, 2]."""
+    out = []
+    for j1 in range(2 * axes):
+        for j2 in range(j1 + 1, 2 * axes):
+            if j1 // 2 != j2 // 2:
+                out.append((j1, j2))
+    return np.array(out)
+
+
+class StepCalibration:
+    """Per-spine RLS estimate of the step matrix; arrays over N spines."""
+
+    def __init__(
+        self,
+        nominal_um: np.ndarray,  # [N, 2, D]
+        noise_um: float,
+        prior_sigma: float = 0.2,
+        forgetting: float = 0.98,
+    ):
+        self.S = np.array(nominal_um, float)
+        self.nominal = self.S.copy()
+        n, _, nd = self.S.shape
+        step = np.linalg.norm(self.nominal, axis=1).mean()
+        sigma_d = max(noise_um, 1e-3) * np.sqrt(2.0)  # a displacement is two measurements
+        p0 = (prior_sigma * step / sigma_d) ** 2
+        self.P = np.tile(np.eye(nd) * p0, (n, 1, 1))
+        self.forgetting = forgetting
+        self.cycles_used = np.zeros((n, nd))
+        self.axes = nd // 2
+
+    def update(self, idx: np.ndarray, counts: np.ndarray, moved_um: np.ndarray) -> None:
+        """Learn from spines ``idx`` that ran ``counts`` [k, D] cycles and moved ``moved_um``."""
+        moved = counts.sum(axis=1) > 0  # a spine that ran no cycle teaches nothing
+        idx, counts, moved_um = idx[moved], counts[moved], moved_um[moved]
+        if len(idx) == 0:
+            return
+        S, P, lam = self.S[idx], self.P[idx], self.forgetting
+        x = counts.astype(float)
+        px = np.einsum("kij,kj->ki", P, x)
+        denom = lam + np.einsum("ki,ki->k", x, px)
+        gain = px / denom[:, None]
+        resid = moved_um - np.einsum("kij,kj->ki", S, x)
+        self.S[idx] = S + resid[:, :, None] * gain[:, None, :]
+        self.P[idx] = (P - gain[:, :, None] * px[:, None, :]) / lam
+        self.cycles_used[idx] += x
+
+    def plan(self, request_um: np.ndarray, max_cycles: int) -> tuple[np.ndarray, np.ndarray]:
+        """Cycle counts for each spine's request [N, 2] (um) with its current estimate.
+
+        Returns ``dirs`` [N, 2] (the two directions used) and ``counts`` [N, 2] (non-negative
+        integers, at most ``max_cycles`` together, scaled down in proportion beyond that): the
+        bracketing pair of step vectors with the fewest cycles.
+        """
+        n = len(request_um)
+        # a direction learned at under a tenth of its design step (a stuck or dead drive) is
+        # planned with the design step, so the spine keeps being commanded and the fault shows
+        sizes = np.linalg.norm(self.S, axis=1)
+        design = np.linalg.norm(self.nominal, axis=1)
+        S = np.where((sizes < 0.1 * design)[:, None, :], self.nominal, self.S)
+        best = np.full(n, np.inf)
+        dirs = np.tile(direction_pairs(self.axes)[0], (n, 1))  # any valid pair when idle
+        counts = np.zeros((n, 2))
+        for j1, j2 in direction_pairs(self.axes):
+            a, b = S[:, :, j1], S[:, :, j2]
+            det = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                n1 = (request_um[:, 0] * b[:, 1] - request_um[:, 1] * b[:, 0]) / det
+                n2 = (a[:, 0] * request_um[:, 1] - a[:, 1] * request_um[:, 0]) / det
+            slack = 1e-9 * (np.abs(n1) + np.abs(n2) + 1.0)
+            ok = (np.abs(det) > 1e-12) & (n1 >= -slack) & (n2 >= -slack) & (n1 + n2 < best)
+            best = np.where(ok, n1 + n2, best)
+            dirs[ok] = (j1, j2)
+            counts[ok, 0], counts[ok, 1] = n1[ok], n2[ok]
+        lost = ~np.isfinite(best) & (np.abs(request_um).sum(axis=1) > 0)
+        if lost.any():  # the learned vectors no longer span the request: plan with the design
+            design_plan = StepCalibration(self.nominal[lost], 1.0)
+            dirs[lost], counts[lost] = design_plan.plan(request_um[lost], max_cycles)
+        counts = np.maximum(np.nan_to_num(counts), 0.0)
+        total = counts.sum(axis=1)
+        scale = np.where(total > max_cycles, max_cycles / np.maximum(total, 1e-12), 1.0)
+        scaled = counts * scale[:, None]
+        rounded = np.rint(scaled)
+        over = rounded.sum(axis=1) > max_cycles
+        rounded[over] = np.floor(scaled[over])  # rounding must not push past the cap
+        return dirs, rounded.astype(int)
+
+    def step_sizes_um(self) -> np.ndarray:
+        """Estimated step length per direction [N, D]."""
+        return np.linalg.norm(self.S, axis=1)

@@ -1,0 +1,88 @@
+"""A compact patch of spines with a target for every one: the set-up of the positioning
+validations (19-spine golf, golf versus naive, fast model versus MuJoCo) and the benchmark.
+
+Targets are uniform over the patrol disc, from one seeded generator; non-idealities are the
+preset's.  This bypasses the allocator on purpose: an allocation leaves some spines parked, and a
+validation wants every spine to move.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from echidna_sim.physics.golf import GolfResult, GolfSettings, run_golf
+from echidna_sim.physics.nonideal import sample_spine_params
+from echidna_sim.physics.spine_model import SpinePreset
+
+__all__ = ["hex_patch_mm", "patch_targets_mm", "PatchRun", "run_patch"]
+
+
+def hex_patch_mm(pitch_mm: float, n: int) -> np.ndarray:
+    """The ``n`` hexagonal-lattice points nearest the origin (1, 7, 19, 61: full rings)."""
+    rings = int(np.ceil(np.sqrt(n))) + 2
+    i, j = np.meshgrid(np.arange(-rings, rings + 1), np.arange(-rings, rings + 1))
+    x = pitch_mm * (i + 0.5 * j).ravel()
+    y = pitch_mm * (np.sqrt(3) / 2 * j).ravel()
+    r = np.round(np.hypot(x, y), 9)
+    order = np.lexsort((np.arctan2(y, x), r))[:n]
+    return np.stack([x[order], y[order]], axis=1)
+
+
+def patch_targets_mm(n: int, patrol_mm: float, rng: np.random.Generator) -> np.ndarray:
+    """Targets uniform over each spine's patrol disc, as offsets from home [n, 2]."""
+    r = patrol_mm * np.sqrt(rng.random(n))
+    phi = 2 * np.pi * rng.random(n)
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
+
+
+@dataclass
+class PatchRun:
+    pivots_mm: np.ndarray
+    targets_mm: np.ndarray
+    result: GolfResult
+    backend: object
+
+    @property
+    def final_error_um(self) -> np.ndarray:
+        return np.hypot(*(self.result.true_xy_mm[-1] - self.targets_mm).T) * 1e3
+
+    def move_fractions(self) -> np.ndarray:
+        return np.array([f for fs in self.result.move_error_fraction for f in fs])
+
+
+def run_patch(
+    preset: SpinePreset,
+    n: int,
+    seed: int,
+    backend: str = "mujoco",
+    settings: GolfSettings | None = None,
+    faults: dict | None = None,
+    ideal: bool = False,
+) -> PatchRun:
+    """Golf-position ``n`` spines of ``preset`` on random targets with ``backend``."""
+    settings = settings or GolfSettings()
+    seq = np.random.SeedSequence(seed)
+    rng_targets, rng_params, rng_metro, rng_fast = (np.random.default_rng(s) for s in seq.spawn(4))
+    pivots = hex_patch_mm(preset.geometry.pitch_mm, n)
+    targets = patch_targets_mm(n, preset.geometry.patrol_radius_mm, rng_targets)
+    if backend == "mujoco":
+        from echidna_sim.physics.field import FieldSim
+        from echidna_sim.physics.nonideal import apply_faults, ideal_spine_params
+        from echidna_sim.physics.stepsize import nominal_step_matrix
+
+        if ideal:
+            params = apply_faults(ideal_spine_params(preset, n), faults)
+        else:
+            params = sample_spine_params(preset, n, rng_params, faults=faults)
+        sim = FieldSim(preset, pivots, params)
+        nominal = nominal_step_matrix(preset, n)
+    else:
+        from echidna_sim.physics.fast_model import FastBackend, load_fast_model, nominal_from_fit
+
+        fit = load_fast_model(preset, preset.nonideal.zenith_deg)
+        sim = FastBackend(preset, pivots, fit, rng_fast, faults, ideal)
+        nominal = nominal_from_fit(preset, fit, n)
+    result = run_golf(sim, targets, nominal, settings, rng_metro)
+    return PatchRun(pivots, targets, result, sim)

@@ -1,0 +1,295 @@
+"""Spine presets (a design's ``[spine]`` and ``[drive]``) and the one-spine MuJoCo model built
+from ``models/echidna_spine``.
+
+A preset overrides the values of ``spine.xml`` through ``MjSpec`` before compiling, so the MJCF
+file stays the single description of the mechanism and the TOML the single description of a
+design.  Inside this module lengths are mm and masses g (as in the TOML); the MuJoCo model is SI
+(m, kg, s), converted here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+from allocator import InputError
+from echidna_sim.data import models_dir
+
+__all__ = [
+    "SpineGeometry",
+    "ContactParams",
+    "DriveParams",
+    "NonIdealParams",
+    "SpinePreset",
+    "preset_from_dict",
+    "spine_spec",
+    "spine_shape",
+]
+
+N_TUBE_SECTIONS = 4  # spine.xml's tube_1..tube_4
+# Contact time constant 2 x timestep with damping ratio 5.  MuJoCo's contact stiffness
+# falls as 1/dampratio^2, so 5 sets the ball's equilibrium indentation to ~0.18 um at 0.5 N, close
+# to the Hertz deflection of an 8 mm steel ball on ceramic (~0.12 um).  Critically damped (1),
+# the indentation is 7 nm and the seat bounces off the ball at the velocity jump of every fast
+# return (normal force 0..2.2 x preload, contact open); 5 keeps it closed up to 0.4 um amplitude
+# on both presets and changes the step by under 0.01% (README, "contact settings").
+CONTACT_DAMPRATIO = 5.0
+
+
+def _positive(where: str, obj, keys) -> None:
+    for key in keys:
+        value = getattr(obj, key)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise InputError(f"{where}: {key} must be a positive number, got {value!r}")
+
+
+def _non_negative(where: str, obj, keys) -> None:
+    for key in keys:
+        value = getattr(obj, key)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            raise InputError(f"{where}: {key} must be a non-negative number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class SpineGeometry:
+    """Lengths in mm, masses in g; the spine frame has the pivot at 0 and the tip at +z."""
+
+    spine_length_mm: float = 250.0
+    pitch_mm: float = 9.542
+    patrol_radius_mm: float = 11.5
+    ball_radius_mm: float = 4.0
+    tube_base_radius_mm: float = 1.5
+    tube_tip_radius_mm: float = 0.45
+    tube_mass_g: float = 0.73
+    ferrule_radius_mm: float = 0.45
+    ferrule_length_mm: float = 10.0
+    ferrule_mass_g: float = 0.1
+    counterweight_mass_g: float = 5.0
+    counterweight_radius_mm: float = 3.0
+    counterweight_length_mm: float = 21.0
+    counterweight_offset_mm: float = 25.0
+
+    def validate(self, where: str) -> None:
+        _positive(where, self, [k for k in self.__dataclass_fields__])
+        if self.tube_tip_radius_mm > self.tube_base_radius_mm:
+            raise InputError(f"{where}: tube_tip_radius_mm must not exceed tube_base_radius_mm")
+        if self.ferrule_length_mm + self.ball_radius_mm >= self.spine_length_mm:
+            raise InputError(f"{where}: ferrule and ball do not fit in spine_length_mm")
+        if self.patrol_radius_mm >= 0.2 * self.spine_length_mm:
+            raise InputError(f"{where}: patrol_radius_mm must be under 20% of spine_length_mm")
+        if self.counterweight_offset_mm - self.counterweight_length_mm / 2 < self.ball_radius_mm:
+            raise InputError(f"{where}: the counterweight overlaps the ball; increase its offset")
+
+    @property
+    def lever_ratio(self) -> float:
+        """Tip travel per unit of seat travel when the ball sticks: length / ball radius."""
+        return self.spine_length_mm / self.ball_radius_mm
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    friction: float = 0.25
+    preload_n: float = 0.5
+    torsional_friction_mm: float = 0.7
+    timestep_s: float = 1e-5
+
+    def validate(self, where: str) -> None:
+        _non_negative(where, self, ["friction", "torsional_friction_mm"])
+        _positive(where, self, ["preload_n", "timestep_s"])
+        if self.timestep_s > 1e-4:
+            raise InputError(f"{where}: timestep_s above 1e-4 s cannot resolve the fast return")
+
+
+@dataclass(frozen=True)
+class DriveParams:
+    """Sawtooth drive: the seat ramps slowly by ``amplitude_um`` and returns fast."""
+
+    axes: int = 2
+    amplitude_um: float = 0.1
+    ramp_ms: float = 2.0
+    return_ms: float = 0.05
+    rate_hz: float = 400.0
+
+    def validate(self, where: str) -> None:
+        if self.axes not in (2, 3):
+            raise InputError(f"{where}: axes must be 2 (orthogonal) or 3 (at 120 deg)")
+        _positive(where, self, ["amplitude_um", "ramp_ms", "return_ms", "rate_hz"])
+        if self.return_ms > self.ramp_ms:
+            raise InputError(
+                f"{where}: return_ms ({self.return_ms}) is slower than ramp_ms ({self.ramp_ms}); "
+                "a sawtooth returns at most as slowly as it ramps"
+            )
+        if (self.ramp_ms + self.return_ms) * 1e-3 * self.rate_hz > 1 + 1e-9:
+            raise InputError(
+                f"{where}: rate_hz ({self.rate_hz}) leaves no time for ramp plus return "
+                f"({self.ramp_ms + self.return_ms} ms)"
+            )
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def dwell_ms(self) -> float:
+        return max(0.0, 1e3 * self.period_s - self.ramp_ms - self.return_ms)
+
+
+@dataclass(frozen=True)
+class NonIdealParams:
+    """Spreads between spines and environment; every draw is seeded (see ``nonideal.py``)."""
+
+    friction_sigma: float = 0.10
+    preload_sigma: float = 0.10
+    gain_sigma: float = 0.05
+    asymmetry_sigma: float = 0.05
+    axis_angle_sigma_deg: float = 1.0
+    dead_zone_um: float = 0.01
+    position_gain_sigma: float = 0.05
+    zenith_deg: float = 0.0
+
+    def validate(self, where: str) -> None:
+        _non_negative(where, self, [k for k in self.__dataclass_fields__])
+        for key in ("friction_sigma", "preload_sigma", "gain_sigma", "asymmetry_sigma"):
+            if getattr(self, key) >= 0.5:
+                raise InputError(f"{where}: {key} must be below 0.5")
+        if self.zenith_deg > 90:
+            raise InputError(f"{where}: zenith_deg must lie in [0, 90]")
+
+
+_SECTIONS = {
+    "geometry": SpineGeometry,
+    "contact": ContactParams,
+    "drive": DriveParams,
+    "nonideal": NonIdealParams,
+}
+
+
+@dataclass(frozen=True)
+class SpinePreset:
+    name: str
+    description: str = ""
+    geometry: SpineGeometry = field(default_factory=SpineGeometry)
+    contact: ContactParams = field(default_factory=ContactParams)
+    drive: DriveParams = field(default_factory=DriveParams)
+    nonideal: NonIdealParams = field(default_factory=NonIdealParams)
+
+    def __post_init__(self):
+        where = f"spine preset {self.name!r}"
+        for section in _SECTIONS:
+            getattr(self, section).validate(where)
+
+    def replace(self, section: str, **values) -> SpinePreset:
+        """A copy with some values of one section changed (validated)."""
+        import dataclasses
+
+        current = getattr(self, section)
+        for key in values:
+            if key not in current.__dataclass_fields__:
+                raise InputError(f"spine preset {self.name!r}: unknown key {section}.{key}")
+        return dataclasses.replace(self, **{section: dataclasses.replace(current, **values)})
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "description": self.description} | {
+            s: asdict(getattr(self, s)) for s in _SECTIONS
+        }
+
+
+def preset_from_dict(raw: dict, name: str, source: str = "<dict>") -> SpinePreset:
+    unknown = sorted(set(raw) - set(_SECTIONS) - {"description"})
+    if unknown:
+        raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
+    kwargs = {}
+    for section, cls in _SECTIONS.items():
+        values = raw.get(section, {})
+        if not isinstance(values, dict):
+            raise InputError(f"{source}: [{section}] must be a table")
+        bad = sorted(set(values) - set(cls.__dataclass_fields__))
+        if bad:
+            raise InputError(f"{source}: unknown key(s) in [{section}]: {', '.join(bad)}")
+        for key, value in values.items():
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise InputError(f"{source}: {section}.{key} must be a number, got {value!r}")
+        if section == "drive" and "axes" in values and not isinstance(values["axes"], int):
+            raise InputError(f"{source}: drive.axes must be an integer")
+        kwargs[section] = cls(**values)
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise InputError(f"{source}: description must be a string")
+    try:
+        return SpinePreset(name=name, description=description, **kwargs)
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+def tube_sections_mm(g: SpineGeometry) -> list[tuple[float, float, float]]:
+    """The tapered tube as (z0, z1, radius) sections in mm, base to ferrule."""
+    z0 = 0.75 * g.ball_radius_mm  # the tube is glued into the ball
+    z1 = g.spine_length_mm - g.ferrule_length_mm
+    edges = [z0 + (z1 - z0) * k / N_TUBE_SECTIONS for k in range(N_TUBE_SECTIONS + 1)]
+    radii = [
+        g.tube_base_radius_mm
+        + (g.tube_tip_radius_mm - g.tube_base_radius_mm) * k / (N_TUBE_SECTIONS - 1)
+        for k in range(N_TUBE_SECTIONS)
+    ]
+    return [(edges[k], edges[k + 1], radii[k]) for k in range(N_TUBE_SECTIONS)]
+
+
+def spine_shape(preset: SpinePreset) -> dict:
+    """Every part of the spine in its own frame (mm; pivot at 0, tip at +z) for collision checks.
+
+    Parts are spheres and cylinders along the axis: ``{"ball": {...}, "tube": [...], ...}``.
+    """
+    g = preset.geometry
+    cw_z = -g.counterweight_offset_mm
+    return {
+        "length_mm": g.spine_length_mm,
+        "ball": {"radius_mm": g.ball_radius_mm, "z_mm": 0.0},
+        "tube": [{"z0_mm": a, "z1_mm": b, "radius_mm": r} for a, b, r in tube_sections_mm(g)],
+        "ferrule": {
+            "z0_mm": g.spine_length_mm - g.ferrule_length_mm,
+            "z1_mm": g.spine_length_mm,
+            "radius_mm": g.ferrule_radius_mm,
+        },
+        "counterweight": {
+            "z0_mm": cw_z - g.counterweight_length_mm / 2,
+            "z1_mm": cw_z + g.counterweight_length_mm / 2,
+            "radius_mm": g.counterweight_radius_mm,
+        },
+    }
+
+
+def spine_spec(preset: SpinePreset):
+    """``MjSpec`` of one spine with the preset's values written into ``spine.xml``."""
+    import mujoco
+
+    spec = mujoco.MjSpec.from_file(str(models_dir() / "echidna_spine" / "spine.xml"))
+    g, c = preset.geometry, preset.contact
+    mm, gram = 1e-3, 1e-3
+    spec.option.timestep = c.timestep_s
+    rb = g.ball_radius_mm * mm
+    spec.geom("ball").size[0] = rb
+    spec.body("carriage").pos = [0.0, 0.0, -rb]
+    sections = tube_sections_mm(g)
+    weights = [(b - a) * r for a, b, r in sections]  # constant wall: mass ~ radius x length
+    for k, (a, b, r) in enumerate(sections, start=1):
+        geom = spec.geom(f"tube_{k}")
+        geom.fromto = [0, 0, a * mm, 0, 0, b * mm]
+        geom.size[0] = r * mm
+        geom.mass = g.tube_mass_g * gram * weights[k - 1] / sum(weights)
+    ferrule = spec.geom("ferrule")
+    ferrule.fromto = [0, 0, (g.spine_length_mm - g.ferrule_length_mm) * mm,
+                      0, 0, g.spine_length_mm * mm]  # fmt: skip
+    ferrule.size[0] = g.ferrule_radius_mm * mm
+    ferrule.mass = g.ferrule_mass_g * gram
+    cw = spec.geom("counterweight")
+    zc = -g.counterweight_offset_mm
+    cw.fromto = [0, 0, (zc + g.counterweight_length_mm / 2) * mm,
+                 0, 0, (zc - g.counterweight_length_mm / 2) * mm]  # fmt: skip
+    cw.size[0] = g.counterweight_radius_mm * mm
+    cw.mass = g.counterweight_mass_g * gram
+    spec.site("tip").pos = [0, 0, g.spine_length_mm * mm]
+    pair = spec.pair("drive")
+    pair.friction = [c.friction, c.friction, c.torsional_friction_mm * mm, 0.0, 0.0]
+    pair.condim = 4 if c.friction > 0 else 1
+    pair.solref = [2.0 * c.timestep_s, CONTACT_DAMPRATIO]
+    return spec

@@ -1,0 +1,184 @@
+"""Measure the stick-slip step of one spine in MuJoCo, beside the rigid-Coulomb reference.
+
+The step is what the tip moves per sawtooth cycle along the driven axis, measured from the
+simulated tip; the first cycle (the ball catching up with the first ramp) is reported apart and
+left out of the mean and scatter.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from allocator import InputError
+from echidna_sim.physics.coulomb import reference_steps_um
+from echidna_sim.physics.field import FieldSim
+from echidna_sim.physics.nonideal import ideal_spine_params
+from echidna_sim.physics.spine_model import SpinePreset
+
+__all__ = ["StepMeasurement", "measure_step", "reference_for", "spine_constants"]
+
+
+@dataclass
+class StepMeasurement:
+    preset: str
+    axis: str
+    reverse: bool
+    cycles: int
+    friction: float
+    preload_n: float
+    amplitude_um: float
+    ramp_ms: float
+    return_ms: float
+    rate_hz: float
+    timestep_s: float
+    step_um: float  # mean tip step per cycle after the first, signed along the axis
+    step_urad: float
+    scatter_um: float  # standard deviation over cycles
+    first_step_um: float
+    steps_um: np.ndarray
+    reference_step_um: float  # rigid-Coulomb reference, same geometry and waveform
+    seat_velocity_error: float
+    events: list
+    wall_s: float
+    sim_s: float
+
+    def to_dict(self) -> dict:
+        out = dict(self.__dict__)
+        out["steps_um"] = [float(v) for v in self.steps_um]
+        rel = (
+            abs(self.step_um - self.reference_step_um) / abs(self.reference_step_um)
+            if self.reference_step_um
+            else None
+        )
+        out["relative_difference_to_reference"] = rel
+        out["real_time_factor"] = self.sim_s / self.wall_s if self.wall_s > 0 else None
+        out["valid"] = not self.events
+        return out
+
+
+def spine_constants(sim: FieldSim, spine: int = 0, axis: int = 0) -> dict:
+    """Inertia about the pivot (drive-normal axis), mass and centre-of-mass height, from MuJoCo."""
+    import mujoco
+
+    m, d = sim.model, sim.data
+    full = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, full)
+    dof = sim.pivot_dof[spine] + (1 if axis == 0 else 0)  # x drive rotates about y
+    body = m.body(f"s{spine}_spine").id
+    mass = float(m.body_subtreemass[body])
+    com_z = float(d.subtree_com[body][2] - d.xpos[body][2])
+    g = np.asarray(m.opt.gravity, float)
+    g_along = g[0] if axis == 0 else g[1]
+    return {
+        "inertia_kgm2": float(full[dof, dof]),
+        "mass_kg": mass,
+        "com_height_m": com_z,
+        "gravity_k_sin_nm": -mass * com_z * g[2],
+        "gravity_k_cos_nm": mass * com_z * g_along,
+    }
+
+
+def reference_for(
+    sim: FieldSim, amplitude_um: float, n_cycles: int, reverse: bool, axis: int = 0
+) -> np.ndarray:
+    """Reference steps (um) for spine 0 of ``sim`` driven along ``axis`` (0 = x, 1 = y) with its
+    friction, preload and waveform."""
+    c = spine_constants(sim, axis=axis)
+    dt = sim.model.opt.timestep
+    p = sim.params
+    a_um = max(amplitude_um - p.dead_zone_um[0], 0.0) * p.gain[0, 2 * axis]
+    return reference_steps_um(
+        c["inertia_kgm2"],
+        sim.radius_mm * 1e-3,
+        float(p.friction[0]),
+        float(p.preload_n[0]),
+        c["gravity_k_sin_nm"],
+        c["gravity_k_cos_nm"],
+        sim.length_mm * 1e-3,
+        a_um * 1e-6,
+        sim.n_slow * dt,
+        sim.n_fast * dt,
+        sim.n_dwell * dt,
+        n_cycles,
+        reverse=reverse,
+    )
+
+
+def measure_step(
+    preset: SpinePreset,
+    *,
+    axis: str = "x",
+    reverse: bool = False,
+    cycles: int = 20,
+    prescribe: str = "phase",
+    with_reference: bool = True,
+) -> StepMeasurement:
+    """Drive one ideal spine (no spreads) of ``preset`` for ``cycles`` cycles along ``axis``."""
+    if axis not in ("x", "y"):
+        raise InputError(f"--axis must be x or y, got {axis!r}")
+    if not (isinstance(cycles, int) and 2 <= cycles <= 100000):
+        raise InputError(f"--cycles must be an integer from 2 to 100000, got {cycles!r}")
+    params = ideal_spine_params(preset, 1)
+    params.dead_zone_um[:] = preset.nonideal.dead_zone_um
+    sim = FieldSim(preset, np.zeros((1, 2)), params, prescribe=prescribe)
+    if preset.drive.axes == 3 and axis == "y":
+        raise InputError("--axis y needs a two-axis drive; this preset has three axes at 120 deg")
+    direction = np.array([0 if axis == "x" else 2])
+    k = 0 if axis == "x" else 1
+    rec = sim.run([np.full(cycles, direction[0])], record_every=1, reverse=reverse)
+    along = rec.tip_xyz_mm[:, 0, k] * 1e3
+    steps = np.diff(along)
+    if with_reference:
+        ref = reference_for(sim, preset.drive.amplitude_um, cycles, reverse, axis=k)
+        ref_step = float(np.mean(ref[1:]))
+    else:
+        ref_step = float("nan")
+    d, c = preset.drive, preset.contact
+    return StepMeasurement(
+        preset=preset.name,
+        axis=axis,
+        reverse=reverse,
+        cycles=cycles,
+        friction=c.friction,
+        preload_n=c.preload_n,
+        amplitude_um=d.amplitude_um,
+        ramp_ms=d.ramp_ms,
+        return_ms=d.return_ms,
+        rate_hz=d.rate_hz,
+        timestep_s=c.timestep_s,
+        step_um=float(np.mean(steps[1:])),
+        step_urad=float(np.mean(steps[1:]) / (preset.geometry.spine_length_mm * 1e-3)),
+        scatter_um=float(np.std(steps[1:])),
+        first_step_um=float(steps[0]),
+        steps_um=steps,
+        reference_step_um=ref_step,
+        seat_velocity_error=sim.max_seat_velocity_error,
+        events=rec.events,
+        wall_s=rec.wall_s,
+        sim_s=rec.sim_s,
+    )
+
+
+def nominal_step_um(preset: SpinePreset) -> float:
+    """The design step (um per cycle at the tip) of an ideal spine of ``preset``: the
+    rigid-Coulomb reference for its geometry, friction, preload, waveform and dead zone."""
+    key = repr(preset)
+    if key not in _NOMINAL_CACHE:
+        params = ideal_spine_params(preset, 1)
+        params.dead_zone_um[:] = preset.nonideal.dead_zone_um
+        sim = FieldSim(preset, np.zeros((1, 2)), params, zenith_deg=0.0)
+        steps = reference_for(sim, preset.drive.amplitude_um, 12, reverse=False)
+        _NOMINAL_CACHE[key] = float(np.mean(steps[2:]))
+    return _NOMINAL_CACHE[key]
+
+
+_NOMINAL_CACHE: dict[str, float] = {}
+
+
+def nominal_step_matrix(preset: SpinePreset, n: int) -> np.ndarray:
+    """[n, 2, D] design step vectors per drive direction, the calibration's starting point."""
+    from echidna_sim.physics.calibration import design_step_matrix
+
+    return design_step_matrix(nominal_step_um(preset), preset.drive.axes, n)
