@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import InputError
+from .params import ParameterError
 from .positioner import Positioner
 
 __all__ = ["Homes", "build_homes", "dither_offsets_mm"]
@@ -110,9 +111,9 @@ def build_homes(
     ``disabled`` adds to the positioner's own list of disabled spines.
     """
     if not (np.isfinite(field_deg) and field_deg > 0):
-        raise InputError(f"--field-deg must be a positive number, got {field_deg}")
+        raise ParameterError("field_deg", f"must be a positive number, got {field_deg}")
     if not (isinstance(passes, int | np.integer) and 1 <= passes <= 100):
-        raise InputError(f"--passes must be an integer from 1 to 100, got {passes}")
+        raise ParameterError("passes", f"must be an integer from 1 to 100, got {passes}")
     field_mm = pos.field_mm(field_deg)
     xy, colour = _lattice(pos.pitch_mm, field_mm)
     n = xy.shape[0]

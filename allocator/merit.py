@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
+from .params import check_fields, param
 
 __all__ = ["MeritModel", "TILT_READINGS", "TILT_WEIGHTS"]
 
@@ -30,23 +30,18 @@ class MeritModel:
     this allocation, so a completed set of observations weighs more than partial ones.
     """
 
-    pass_factor: float = 0.9
-    reobs_factor: float = 0.75
-    tilt_weight: str = "none"
-    tilt_reading: str = "dwell"
-    first_pass: int = 1  # the survey pass that the problem's first pass is (re-allocations)
+    pass_factor: float = param(0.9, "merit factor per later pass", gt=0, le=1)
+    reobs_factor: float = param(0.75, "merit factor per missing observation", gt=0, le=1)
+    tilt_weight: str = param("none", "tilt term of the merit (paper section 6)",
+                             choices=TILT_WEIGHTS)  # fmt: skip
+    tilt_reading: str = param("dwell", "how the tilt term acts: on the merit a fibre holds only "
+                              "(dwell), or also on the choice of target (greedy)",
+                              choices=TILT_READINGS)  # fmt: skip
+    first_pass: int = param(1, "the survey pass that the problem's first pass is "
+                            "(re-allocations)", ge=1)  # fmt: skip
 
     def __post_init__(self):
-        if not 0 < self.pass_factor <= 1 or not 0 < self.reobs_factor <= 1:
-            raise InputError("pass_factor and reobs_factor must lie in (0, 1]")
-        if self.tilt_weight not in TILT_WEIGHTS:
-            raise InputError(f"tilt weight must be one of {TILT_WEIGHTS}")
-        if self.tilt_reading not in TILT_READINGS:
-            raise InputError(f"tilt reading must be one of {TILT_READINGS}")
-        if isinstance(self.first_pass, bool) or not isinstance(self.first_pass, int):
-            raise InputError("first_pass must be an integer")
-        if self.first_pass < 1:
-            raise InputError("first_pass must be at least 1")
+        check_fields(self)
 
     def static_weight(self, priority, pass_index0, tilt):
         """The part of the weight fixed by the candidate (pass is 0-based here)."""

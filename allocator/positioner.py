@@ -93,6 +93,7 @@ class Positioner:
     spine_types: tuple[SpineType, ...] = field(default=(SpineType("ALL", 1.0),))
     disabled: tuple[int, ...] = ()
     digest: str = ""  # SHA-256 of the design file's bytes ("" when built from a dict)
+    source: str = ""  # "preset NAME" for a shipped design, else the file's absolute path
 
     def __post_init__(self):
         where = f"positioner {self.name!r}"
@@ -160,7 +161,7 @@ class Positioner:
         return out
 
 
-_KEYS = set(Positioner.__dataclass_fields__) - {"name", "digest"}
+_KEYS = set(Positioner.__dataclass_fields__) - {"name", "digest", "source"}
 DESIGNS = "allocator.designs"  # the package holding the shipped design files
 # Where each positioner key lives in a design file.
 LATTICE_KEYS = ("pitch_mm", "patrol_radius_mm", "plate_scale_mm_per_arcsec", "field_deg",
@@ -190,7 +191,8 @@ def load_positioner(name_or_path: str | Path) -> Positioner:
         raise InputError(f"{source}: malformed TOML: {exc}") from None
     flat = positioner_keys(raw, source) if is_design(raw) else raw
     pos = positioner_from_dict(flat, name=name, source=source)
-    return dataclasses.replace(pos, digest=hashlib.sha256(text.encode()).hexdigest())
+    where = source if source.startswith("preset ") else str(Path(source).resolve())
+    return dataclasses.replace(pos, digest=hashlib.sha256(text.encode()).hexdigest(), source=where)
 
 
 def is_design(raw: dict) -> bool:

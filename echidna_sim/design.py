@@ -29,6 +29,7 @@ from pathlib import Path
 
 from allocator import InputError, Positioner, load_positioner, preset_names
 from allocator.positioner import is_design, read_design_text
+from echidna_sim.data import designs_dir
 from echidna_sim.optics.preset import OpticsPreset, optics_from_dict
 from echidna_sim.physics.spine_model import SpinePreset, preset_from_dict
 
@@ -37,6 +38,8 @@ __all__ = [
     "load_design",
     "design_names",
     "design_of_allocation",
+    "spine_of",
+    "optics_of",
     "spine_for_allocation",
     "optics_for_allocation",
     "load_spine_preset",
@@ -60,6 +63,7 @@ class Design:
     positioner: Positioner
     spine: SpinePreset | None
     optics: OpticsPreset | None
+    legacy: bool = False  # a flat positioner file of before designs: no sections
 
     def record(self) -> dict:
         """What every output records of its design."""
@@ -81,20 +85,40 @@ def load_design(name_or_path: str | Path) -> Design:
         raise InputError(f"{source}: malformed TOML: {exc}") from None
     pos = load_positioner(name_or_path)
     spine = optics = None
+    path = str(designs_dir() / f"{name}.toml") if source.startswith("preset ") else source
     if is_design(raw):
         if "spine" in raw:
             if not pos.is_spine:
                 raise InputError(f"{source}: a {pos.kind} design has no [spine]")
             spine = preset_from_dict(_spine_dict(raw, source), name=_name(raw, "spine", source),
-                                     source=source)  # fmt: skip
+                                     source=path)  # fmt: skip
         elif "drive" in raw:
             raise InputError(f"{source}: [drive] needs a [spine]")
         if "optics" in raw:
             if spine is None:
                 raise InputError(f"{source}: [optics] needs a [spine] (the tilt it costs)")
             optics = optics_from_dict(_optics_dict(raw, spine, source),
-                                      name=_name(raw, "optics", source), source=source)  # fmt: skip
-    return Design(name, source, pos.digest, pos, spine, optics)
+                                      name=_name(raw, "optics", source), source=path)  # fmt: skip
+    return Design(name, source, pos.digest, pos, spine, optics, legacy=not is_design(raw))
+
+
+def spine_of(design: Design) -> tuple[SpinePreset | None, str | None]:
+    """``(spine, notice)``: the design's spine; for a positioner file of before designs, the
+    spine preset matched by spine length and pitch, as then, with a one-line notice."""
+    if design.spine is not None or not design.legacy or not design.positioner.is_spine:
+        return design.spine, None
+    spine = _legacy_spine(design.positioner.to_dict())
+    return spine, (f"{design.source} is a positioner file of before designs: its spine is "
+                   f"matched by spine length and pitch ({spine.name}), as then")  # fmt: skip
+
+
+def optics_of(design: Design) -> tuple[OpticsPreset | None, str | None]:
+    """``(optics, notice)``: the design's optics; ``desi`` for a positioner file of before
+    designs, as then, with a one-line notice."""
+    if design.optics is not None or not design.legacy or not design.positioner.is_spine:
+        return design.optics, None
+    return load_optics_preset("desi"), (f"{design.source} is a positioner file of before "
+                                        "designs: its optics are desi's, as then")  # fmt: skip
 
 
 def _name(raw: dict, section: str, source: str) -> str:
@@ -147,7 +171,8 @@ def design_of_allocation(summary: dict, where: str) -> tuple[Design | None, str 
     if not digest:
         return None, (f"{where} was written before designs recorded their digest: its spine and "
                       "optics are matched by spine length and pitch, as then")  # fmt: skip
-    geometry = summary.get("config", {}).get("geometry") or pos.get("name")
+    source = pos.get("source") or summary.get("parameters", {}).get("geometry") or pos.get("name")
+    geometry = source[len("preset "):] if source.startswith("preset ") else source
     try:
         design = load_design(geometry)
     except InputError as exc:
@@ -167,9 +192,9 @@ def spine_for_allocation(summary: dict, where: str, override: str | None = None)
     if override is not None:
         spine = load_spine_preset(override)
     elif design is not None:
-        if design.spine is None:
+        spine, notice = spine_of(design)
+        if spine is None:
             raise InputError(f"design {design.name!r} has no [spine]; give --spine")
-        spine = design.spine
     else:
         spine = _legacy_spine(summary.get("positioner", {}))
     record = _record(design) | {"spine": spine.name, "spine_override": override}
@@ -184,9 +209,9 @@ def optics_for_allocation(summary: dict, where: str, override: str | None = None
     if override is not None:
         optics = load_optics_preset(override)
     elif design is not None:
-        if design.optics is None:
+        optics, notice = optics_of(design)
+        if optics is None:
             raise InputError(f"design {design.name!r} has no [optics]; give --optics")
-        optics = design.optics
     else:
         optics = load_optics_preset("desi")
     record = _record(design) | {"optics": optics.name, "optics_override": override}

@@ -7,7 +7,6 @@ output of a finished run; two runs into one folder.  All in-process on a tiny co
 
 import hashlib
 import json
-import re
 import shutil
 import subprocess
 import sys
@@ -20,6 +19,7 @@ import pytest
 from astropy.table import Table
 from conftest import stage_lines
 
+from allocator import InputError
 from echidna_sim.cli import main
 from echidna_sim.pipeline.run import STAGES
 from echidna_sim.pipeline.run_folder import LOCK, RunFolder
@@ -316,7 +316,7 @@ def test_max_memory_gb_is_the_users_limit(tmp_path, capsys):
     config = tmp_path / "c.toml"
     config.write_text(TINY.replace("1e3", "1e3\nmax_memory_gb = 0.01"))
     rc, _, err = _cli(["run", config, "--out", tmp_path / "o", "--no-progress"], capsys)
-    assert rc == 2 and "GiB" in _one_error_line(err)
+    assert rc == 2 and "above [allocate] max_memory_gb (0.01 GiB)" in _one_error_line(err)
 
 
 def test_max_memory_gb_is_not_part_of_the_allocation_key(base, tmp_path, capsys):
@@ -722,7 +722,7 @@ def test_run_readers_catch_what_digests_cannot(base, tmp_path, capsys, stage, fn
     _apply(out / stage / fname, how)
     _rerecord(out / stage)
     alloc = artifacts.read_allocation(out / "allocation") if stage != "allocation" else None
-    with pytest.raises(artifacts.InputError) as exc:
+    with pytest.raises(InputError) as exc:
         if stage == "allocation":
             artifacts.read_allocation(out / stage, full=True)
         elif stage == "losses":
@@ -749,11 +749,23 @@ def test_an_interrupted_swap_keeps_the_old_stage(base, tmp_path, capsys):
     assert stage_lines(text)["losses"] == "up to date, skipped"
 
 
+FLAT_DESI = """description = "DESI Echidna, in the flat positioner layout of before designs"
+kind = "spine"
+pitch_mm = 10.4
+patrol_radius_mm = 10.4
+exclusion_mm = 0.625
+spine_length_mm = 250.0
+plate_scale_mm_per_arcsec = 0.0722222
+passes = 5
+field_deg = 3.0
+move_error_fraction = 0.25
+dither = "r2"
+"""
+
+
 def test_a_design_beyond_the_optics_model_skips_losses(tmp_path, capsys):
-    preset = Path(__file__).parent.parent / "allocator" / "presets" / "desi-echidna.toml"
-    wide = tmp_path / "wide.toml"
-    wide.write_text(re.sub(r"(?m)^patrol_radius_mm = .*$", "patrol_radius_mm = 52.0",
-                           preset.read_text()))  # fmt: skip
+    wide = tmp_path / "wide.toml"  # a flat positioner file of before designs: spine matched
+    wide.write_text(FLAT_DESI.replace("patrol_radius_mm = 10.4", "patrol_radius_mm = 52.0"))
     config = tmp_path / "wide_run.toml"
     config.write_text(TINY.replace('"desi-echidna"', f'"{wide}"'))
     rc, text, _ = _cli(["run", config, "--out", tmp_path / "o", "--no-progress"], capsys)

@@ -326,7 +326,7 @@ def _write(tmp_path, text):
         (lambda s: s.replace("focal_ratio = 3.86", "focal_ratio = -3.86"), "focal_ratio"),
         (lambda s: s.replace("obstruction = 0.474", "obstruction = 1.0"), "obstruction"),
         (lambda s: s.replace("moffat_beta = 3.5", "moffat_beta = 0.9"), "moffat_beta"),
-        (lambda s: s.replace("[seeing]", "[seeing]\nairmass = 1.2"), "airmass"),
+        (lambda s: s.replace("[optics.seeing]", "[optics.seeing]\nairmass = 1.2"), "airmass"),
         (lambda s: s.replace('mode = "best"', 'mode = "auto"'), "focus.mode"),
         (lambda s: s.replace("core_diameter_um = 107.0", ""), "core_diameter_um"),
         (lambda s: s + "\n[[broken", "malformed"),

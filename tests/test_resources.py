@@ -38,12 +38,12 @@ def test_the_guard_is_one_line_naming_the_limit():
     with pytest.raises(InputError) as exc:
         check_memory(est, 1.0)
     text = str(exc.value)
-    assert "\n" not in text and "--max-memory-gb (1 GiB)" in text and "conflict pairs" in text
+    assert "\n" not in text and "above max_memory_gb (1 GiB)" in text and "conflict pairs" in text
     check_memory(est, 1e9)  # a raised limit lets it through
     assert 0 < available_memory_gb() < math.inf
 
 
 @pytest.mark.parametrize("field", [0.0, -1.0, MAX_FIELD_DEG * 1.01, 1e9, float("nan")])
 def test_the_field_limit_holds_for_every_entry_point(field):
-    with pytest.raises(InputError, match="--field-deg"):
+    with pytest.raises(InputError, match="field_deg must be"):
         AllocationConfig(field_deg=field)

@@ -88,10 +88,10 @@ def read_allocation(folder: str | Path, full: bool = False) -> AllocationFolder:
     before a ``run`` trusts the stage)."""
     folder = Path(folder)
     if not folder.is_dir():
-        raise InputError(f"--allocation {folder}: no such folder")
+        raise InputError(f"{folder}: no such allocation folder")
     for name in ("summary.json", "homes.fits", "allocation.fits", "targets.fits"):
         if not (folder / name).is_file():
-            raise InputError(f"--allocation {folder}: missing {name} (not an allocation folder?)")
+            raise InputError(f"{folder}: missing {name} (not an allocation folder?)")
     summary, n_s, n_p, n_t, n_c, made = _summary(folder)
     types = _type_names(folder / "summary.json", summary)
     homes_path, alloc_path, tpath = (folder / n for n in ("homes.fits", "allocation.fits",

@@ -45,10 +45,10 @@ def read_positioning(folder: str | Path) -> Positioning:
 
     folder = Path(folder)
     if not folder.is_dir():
-        raise InputError(f"--positioning {folder}: no such folder")
+        raise InputError(f"{folder}: no such positioning folder")
     for name in ("trajectories.npz", "positioning.json"):
         if not (folder / name).is_file():
-            raise InputError(f"--positioning {folder}: missing {name}")
+            raise InputError(f"{folder}: missing {name} (not a positioning folder?)")
     jpath = folder / "positioning.json"
     report = read_json(jpath, ("spine_geometry", "parameters", "spines", "totals"))
     if not isinstance(report["spine_geometry"], dict):

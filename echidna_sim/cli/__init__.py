@@ -14,6 +14,7 @@ import os
 import sys
 
 from allocator import InputError
+from allocator.params import ParameterError
 from echidna_sim.cli import allocator as _allocator
 from echidna_sim.cli import optics as _optics
 from echidna_sim.cli import physics as _physics
@@ -42,8 +43,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _dispatch(argv: list[str]) -> int:
-    args = build_parser().parse_args(argv)
-    return args.func(args)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except ParameterError as exc:  # the library names the parameter; the user typed a flag
+        flag = _flag_of(parser, args.command, exc.name)
+        if flag is None:
+            raise
+        raise InputError(exc.named(flag)) from None
+
+
+def _flag_of(parser: argparse.ArgumentParser, command: str, name: str) -> str | None:
+    """The option of ``command`` whose destination is the parameter ``name``."""
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    for action in sub.choices[command]._actions:
+        if action.dest == name and action.option_strings:
+            return action.option_strings[0]
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:

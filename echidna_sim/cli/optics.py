@@ -10,12 +10,18 @@ import math
 import numpy as np
 
 from allocator import InputError
+from allocator.params import add_options, options_from
 from echidna_sim.cli._common import check_out_dir
 
 __all__ = ["add_losses_parser", "run_losses_command", "add_optics_parser", "run_optics_command"]
 
 
+_LOSSES = ("optics", "focus", "noise")
+
+
 def add_losses_parser(sub) -> None:
+    from echidna_sim.optics.losses import LossesConfig
+
     s = sub.add_parser("losses", help="tilt, FRD and defocus losses of an allocation")
     s.add_argument(
         "--allocation", required=True, help="an allocation folder (echidna-sim allocate)"
@@ -24,15 +30,7 @@ def add_losses_parser(sub) -> None:
         "--positioning",
         help="a positioning folder of one of its passes: its final tips replace the requested ones",
     )
-    s.add_argument(
-        "--optics",
-        help="optics preset (desi, 4most), a design's name or a TOML file (default: the "
-        "allocation's design's optics, recorded as overridden when given)",
-    )
-    s.add_argument("--focus", choices=("best", "rms", "home"), help="focus (default: preset's)")
-    s.add_argument(
-        "--noise", choices=("sky", "background", "source"), help="noise regime (default: preset's)"
-    )
+    add_options(s, LossesConfig, _LOSSES)
     s.add_argument("--out", required=True, help="output folder")
     s.set_defaults(func=run_losses_command)
 
@@ -40,14 +38,12 @@ def add_losses_parser(sub) -> None:
 def run_losses_command(args) -> int:
     from echidna_sim.optics.losses import LossesConfig, format_losses, run_losses, write_losses
 
-    out = check_out_dir(args.out, marker="losses.json")
     cfg = LossesConfig(
         allocation=args.allocation,
-        optics=args.optics,
         positioning=args.positioning,
-        focus=args.focus,
-        noise=args.noise,
+        **options_from(LossesConfig, args, _LOSSES),
     )
+    out = check_out_dir(args.out, marker="losses.json")
     result = run_losses(cfg)
     write_losses(result, out)
     print(format_losses(result["report"]))

@@ -6,6 +6,7 @@ import json
 import math
 
 from allocator import InputError
+from allocator.params import DEFAULT_SEED, add_options, options_from
 from echidna_sim.cli._common import check_out_dir
 
 __all__ = ["add_stepsize_parser", "run_stepsize", "add_position_parser", "run_position_command"]
@@ -116,22 +117,23 @@ def run_stepsize(args) -> int:
     return 0
 
 
+_POSITION = ("pass_number", "seed", "backend", "spine_preset", "ideal", "zenith_deg")
+_GOLF = ("scheme", "tolerance_um", "error_fraction", "golf_moves", "max_iterations",
+         "metrology_noise_um", "dropout", "metrology_s", "record_every")  # fmt: skip
+
+
 def add_position_parser(sub) -> None:
+    from echidna_sim.physics.golf import GolfSettings
+    from echidna_sim.physics.position import PositionConfig
+
     p = sub.add_parser("position", help="configure one pass physically by golf positioning")
     p.add_argument("--allocation", required=True, help="folder written by 'echidna-sim allocate'")
-    p.add_argument("--pass", dest="pass_number", type=int, required=True, help="pass (1-based)")
     group = p.add_mutually_exclusive_group()
-    group.add_argument("--spines", type=int, help="the N spines nearest the field centre")
+    add_options(group, PositionConfig, ["spines"])
     group.add_argument(
         "--region", type=float, nargs=3, metavar=("X", "Y", "R"), help="spines within R mm"
     )
-    p.add_argument("--backend", choices=("mujoco", "fast"), default="mujoco")
-    p.add_argument("--scheme", choices=("golf", "naive"), default="golf")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument(
-        "--spine", help="spine preset, design or TOML (default: the allocation's design's spine)"
-    )
-    p.add_argument("--ideal", action="store_true", help="no spreads between spines")
+    add_options(p, PositionConfig, _POSITION, required=("pass_number",))
     p.add_argument(
         "--fault",
         action="append",
@@ -139,20 +141,7 @@ def add_position_parser(sub) -> None:
         metavar="NAME:I[,J..]",
         help="inject a fault (stuck, dead_axis, weak) at selected-spine positions I, J",
     )
-    p.add_argument("--zenith-deg", type=float, help="zenith distance of the focal plane, deg")
-    p.add_argument("--tolerance-um", type=float, default=10.0)
-    p.add_argument("--error-fraction", type=float, default=0.25, help="golf's e (default 0.25)")
-    p.add_argument(
-        "--golf-moves",
-        type=int,
-        default=0,
-        help="shorten only the first K moves (paper text: 2); 0 = every move (default)",
-    )
-    p.add_argument("--max-iterations", type=int, default=12)
-    p.add_argument("--metrology-noise-um", type=float, default=2.0, help="rms per axis")
-    p.add_argument("--dropout", type=float, default=0.01, help="chance a tip is not measured")
-    p.add_argument("--metrology-s", type=float, default=3.0, help="seconds per metrology step")
-    p.add_argument("--record-every", type=int, default=4, help="trajectory sample, cycles")
+    add_options(p, GolfSettings, _GOLF)
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("--out", required=True, help="output folder")
     p.set_defaults(func=run_position_command)
@@ -180,37 +169,15 @@ def run_position_command(args) -> int:
     from echidna_sim.physics.golf import GolfSettings
     from echidna_sim.physics.position import PositionConfig, run_position, write_position
 
-    for name in ("tolerance_um", "error_fraction", "metrology_s"):
-        _number(name.replace("_", "-"), getattr(args, name), allow_zero=name == "metrology_s")
-    _number("metrology-noise-um", args.metrology_noise_um, allow_zero=True)
-    _number("dropout", args.dropout, allow_zero=True)
-    if args.zenith_deg is not None:
-        _number("zenith-deg", args.zenith_deg, allow_zero=True)
-    out = check_out_dir(args.out, marker="positioning.json")
-    golf = GolfSettings(
-        scheme=args.scheme,
-        error_fraction=args.error_fraction,
-        tolerance_um=args.tolerance_um,
-        max_iterations=args.max_iterations,
-        metrology_noise_um=args.metrology_noise_um,
-        dropout=args.dropout,
-        metrology_s=args.metrology_s,
-        record_every=args.record_every,
-        golf_moves=args.golf_moves,
-    )
+    golf = GolfSettings(**options_from(GolfSettings, args, _GOLF))
     cfg = PositionConfig(
         allocation=args.allocation,
-        pass_number=args.pass_number,
-        seed=args.seed,
-        backend=args.backend,
-        spines=args.spines,
+        **options_from(PositionConfig, args, _POSITION + ("spines",)),
         region=tuple(args.region) if args.region else None,
-        spine_preset=args.spine,
         golf=golf,
-        ideal=args.ideal,
         faults=parse_faults(args.fault),
-        zenith_deg=args.zenith_deg,
     )
+    out = check_out_dir(args.out, marker="positioning.json")
     run = run_position(cfg, progress=not args.no_progress)
     write_position(run, out)
     print(format_position(run))
@@ -264,19 +231,16 @@ def format_position(run) -> str:
     return "\n".join(lines)
 
 
+_CHECK = ("move_error_fraction", "path_slack_um", "resolution_um")
+
+
 def add_check_parser(sub) -> None:
+    from echidna_sim.collide.check import CheckConfig
+
     c = sub.add_parser("check", help="check a positioning run for collisions (FCL) vs envelopes")
     c.add_argument("--positioning", required=True, help="folder written by 'echidna-sim position'")
     c.add_argument("--allocation", required=True, help="the allocation folder it positioned")
-    c.add_argument(
-        "--error-fraction", type=float, help="judge envelopes of this e (default: the allocation's)"
-    )
-    c.add_argument(
-        "--path-slack-um",
-        type=float,
-        help="extra motion allowed between samples, um (default: two design steps)",
-    )
-    c.add_argument("--resolution-um", type=float, default=1.0, help="bisection limit, um")
+    add_options(c, CheckConfig, _CHECK)
     c.add_argument("--out", required=True, help="output folder")
     c.set_defaults(func=run_check_command)
 
@@ -284,17 +248,12 @@ def add_check_parser(sub) -> None:
 def run_check_command(args) -> int:
     from echidna_sim.collide.check import CheckConfig, check_dict, run_check, write_check
 
-    if args.path_slack_um is not None:
-        _number("path-slack-um", args.path_slack_um, allow_zero=True)
-    _number("resolution-um", args.resolution_um)
-    out = check_out_dir(args.out, marker="check.json")
     cfg = CheckConfig(
         positioning=args.positioning,
         allocation=args.allocation,
-        error_fraction=args.error_fraction,
-        path_slack_um=args.path_slack_um,
-        resolution_um=args.resolution_um,
+        **options_from(CheckConfig, args, _CHECK),
     )
+    out = check_out_dir(args.out, marker="check.json")
     run = run_check(cfg)
     write_check(run, out)
     d = check_dict(run)
@@ -335,7 +294,9 @@ def add_calibrate_parser(sub) -> None:
     c.add_argument("--catalog", required=True, help="'poisson' or a catalogue file")
     c.add_argument("--field-deg", type=float, required=True)
     c.add_argument("--passes", type=int, required=True)
-    c.add_argument("--seed", type=int, required=True)
+    c.add_argument(
+        "--seed", type=int, default=DEFAULT_SEED, help=f"random seed (default {DEFAULT_SEED})"
+    )
     c.add_argument("--error-fractions", default="0.05,0.11,0.18,0.25,0.34,0.43")
     c.add_argument("--schemes", default="golf,naive")
     c.add_argument("--spread-scales", default="1")

@@ -7,7 +7,7 @@ import json
 import sys
 
 from allocator import InputError
-from echidna_sim.cli._common import check_memory_limit, check_out_dir
+from echidna_sim.cli._common import add_memory_option, check_memory_limit, check_out_dir
 
 __all__ = ["add_run_parser", "run_run_command", "add_sweep_parser", "run_sweep_command"]
 
@@ -22,12 +22,7 @@ def add_run_parser(sub) -> None:
     r.add_argument("--out", required=True, help="output folder (an earlier run's is resumed)")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     r.add_argument("--json", action="store_true", help="print the verdict as JSON")
-    r.add_argument(
-        "--max-memory-gb",
-        type=float,
-        help="refuse an allocation estimated above this memory, GiB (default: the config's "
-        "[allocate] max_memory_gb, else the memory available at start)",
-    )
+    add_memory_option(r)
     r.set_defaults(func=run_run_command)
 
 

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from allocator import InputError
+from allocator.params import DEFAULT_SEED, ParameterError
 
 __all__ = ["CalibrationConfig", "run_calibration", "write_calibration"]
 
@@ -41,7 +42,7 @@ class CalibrationConfig:
     catalog: str
     field_deg: float
     passes: int
-    seed: int
+    seed: int = DEFAULT_SEED
     error_fractions: tuple[float, ...] = (0.05, 0.11, 0.18, 0.25, 0.34, 0.43)
     schemes: tuple[str, ...] = ("golf", "naive")
     spread_scales: tuple[float, ...] = (1.0,)
@@ -51,15 +52,15 @@ class CalibrationConfig:
 
     def __post_init__(self):
         if not self.error_fractions or not all(0 < e < 1 for e in self.error_fractions):
-            raise InputError("--error-fractions must be numbers in (0, 1)")
+            raise ParameterError("error_fractions", "must be numbers in (0, 1)")
         if not 0 < self.permissive_e < 1:
-            raise InputError("--permissive-e must lie in (0, 1)")
+            raise ParameterError("permissive_e", "must lie in (0, 1)")
         if any(s not in ("golf", "naive") for s in self.schemes):
-            raise InputError("--schemes must be golf and/or naive")
+            raise ParameterError("schemes", "must be golf and/or naive")
         if any(not (0 <= s <= 5) for s in self.spread_scales):
-            raise InputError("--spread-scales must lie in [0, 5]")
+            raise ParameterError("spread_scales", "must lie in [0, 5]")
         if any(a not in (2, 3) for a in self.axes):
-            raise InputError("--axes must be 2 and/or 3")
+            raise ParameterError("axes", "must be 2 and/or 3")
 
 
 def _allocate(cfg: CalibrationConfig, e: float, out: Path):
@@ -69,7 +70,7 @@ def _allocate(cfg: CalibrationConfig, e: float, out: Path):
     run = run_allocation(
         AllocationConfig(
             geometry=cfg.geometry, catalog=cfg.catalog, field_deg=cfg.field_deg,
-            passes=cfg.passes, seed=cfg.seed, error_fraction=e,
+            passes=cfg.passes, seed=cfg.seed, move_error_fraction=e,
             anneal=AnnealSettings(trials_per_sp=cfg.trials_per_sp, reassign=True),
         )
     )  # fmt: skip
@@ -121,7 +122,7 @@ def _calibrate(cfg: CalibrationConfig, progress: bool, work: Path) -> dict:
                         pos_dir = work / f"pos-{scheme}-{scale:g}-{axes}-{e:g}-{p}"
                         write_position(run, pos_dir)
                         chk = run_check(
-                            CheckConfig(str(pos_dir), str(permissive), error_fraction=e)
+                            CheckConfig(str(pos_dir), str(permissive), move_error_fraction=e)
                         )
                         for key, value in confusion(chk).items():
                             tally[key] = tally.get(key, 0) + value

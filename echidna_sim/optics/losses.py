@@ -21,6 +21,7 @@ import numpy as np
 
 from allocator.errors import InputError
 from allocator.outputs import atomic_dir, design_cards, package_versions
+from allocator.params import check_fields, param
 from echidna_sim.artifacts import (
     AllocationFolder,
     match_positioning,
@@ -38,16 +39,15 @@ __all__ = ["LossesConfig", "run_losses", "write_losses", "summarise"]
 @dataclass(frozen=True)
 class LossesConfig:
     allocation: str
-    optics: str | None = None  # None: the allocation's design's optics
-    positioning: str | None = None
-    focus: str | None = None  # None: the preset's
-    noise: str | None = None  # None: the preset's
+    optics: str | None = param(None, "optics preset (desi, 4most), a design's name or a TOML "
+                               "file (default: the allocation's design's optics)")  # fmt: skip
+    positioning: str | None = None  # a positioning folder: real tips instead of the targets
+    focus: str | None = param(None, "focus of each pass (default: the optics')",
+                              choices=FOCUS_MODES)  # fmt: skip
+    noise: str | None = param(None, "noise regime (default: the optics')", choices=NOISE_REGIMES)
 
     def __post_init__(self):
-        if self.focus is not None and self.focus not in FOCUS_MODES:
-            raise InputError(f"--focus must be one of {FOCUS_MODES}, got {self.focus!r}")
-        if self.noise is not None and self.noise not in NOISE_REGIMES:
-            raise InputError(f"--noise must be one of {NOISE_REGIMES}, got {self.noise!r}")
+        check_fields(self)
 
 
 def _classes(alloc: AllocationFolder, targetid: np.ndarray) -> np.ndarray:
@@ -66,7 +66,7 @@ def _positioned(folder: str, alloc: AllocationFolder, alloc_pass, alloc_spine, a
     """Final tips of a positioning folder matched to allocation rows: (mask, arm, offset, pass)."""
     pos = read_positioning(folder)
     p = match_positioning(alloc, pos)
-    where = f"--positioning {folder}: positioning.json"
+    where = f"{folder}/positioning.json"
     spines = pos.report["spines"]
     geometry_mm = pos.report["spine_geometry"].get("length_mm")
     if not isinstance(geometry_mm, int | float) or abs(geometry_mm - length_mm) > 1e-6:
@@ -85,7 +85,7 @@ def _positioned(folder: str, alloc: AllocationFolder, alloc_pass, alloc_spine, a
         i = index.get((p, int(s)))
         if i is None or tid != alloc_tid[i]:
             raise InputError(
-                f"--positioning {folder}: spine {int(s)} of pass {p} is not allocated to "
+                f"positioning {folder}: spine {int(s)} of pass {p} is not allocated to "
                 f"target {tid!r} in this allocation"
             )
         mask[i] = True
@@ -96,7 +96,7 @@ def _positioned(folder: str, alloc: AllocationFolder, alloc_pass, alloc_spine, a
 
 def _geometry(folder: Path, positioner: dict) -> tuple[float, float]:
     if positioner.get("kind") not in (None, "spine"):
-        raise InputError(f"--allocation {folder}: not a tilting-spine design (no tilt losses)")
+        raise InputError(f"allocation {folder}: not a tilting-spine design (no tilt losses)")
     return tilt_geometry(positioner, folder / "summary.json")
 
 
@@ -155,7 +155,7 @@ def run_losses(cfg: LossesConfig) -> dict:
         offset[mask] = off[mask]
         source[mask] = "positioning"
         if np.any(theta > preset.max_tilt_rad * 1.05):
-            raise InputError(f"--positioning {cfg.positioning}: tips beyond the spine's reach")
+            raise InputError(f"positioning {cfg.positioning}: tips beyond the spine's reach")
     frd_tab = model.frd_table(max(float(theta.max(initial=0.0)), preset.max_tilt_rad))
     frd0 = float(model.frd(0.0))
     ap_tab = model.aperture_table(max(float(drop.max(initial=0.0)), 1.0))

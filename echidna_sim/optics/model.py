@@ -169,7 +169,7 @@ class OpticsModel:
 def optics_table(preset, theta, focus_mode=None) -> dict:
     """FRD, defocus and aperture throughput for tilts theta (rad), focus set for a cubic field."""
     model = OpticsModel(preset)
-    model.check_reach(theta, "--tilt-deg")
+    model.check_reach(theta, "tilt_deg")
     t_nodes, w_nodes = cubic_tilt_nodes()
     field_drop = model.drop_um(model.tilt_rad(t_nodes))
     ap_tab = model.aperture_table(float(model.drop_um(preset.max_tilt_rad)))

@@ -47,11 +47,17 @@ def _design_gaps(cfg: dict) -> dict[str, str]:
                                  "check-field")}  # fmt: skip
         gaps["losses"] = f"design {pos.name!r} is {pos.kind}: no tilt losses"
         return gaps
-    from echidna_sim.design import load_design, load_optics_preset, load_spine_preset
+    from echidna_sim.design import (
+        load_design,
+        load_optics_preset,
+        load_spine_preset,
+        optics_of,
+        spine_of,
+    )
 
     design = load_design(cfg["positioner"]["geometry"])
     spine = cfg["position"]["spine"]
-    preset = load_spine_preset(spine) if spine is not None else design.spine
+    preset = load_spine_preset(spine) if spine is not None else spine_of(design)[0]
     if preset is None:
         why = f"design {pos.name!r} has no [spine] (give [position] spine)"
         return {n: why for n in ("position-patch", "position-field", "check-patch",
@@ -63,10 +69,10 @@ def _design_gaps(cfg: dict) -> dict[str, str]:
     except InputError as exc:
         gaps["losses"] = f"no tilt losses ({exc})"
     optics = cfg["losses"]["optics"]
-    if optics is None and design.optics is None:
-        gaps["losses"] = f"design {pos.name!r} has no [optics] (give [losses] optics)"
-    elif optics is not None:
+    if optics is not None:
         load_optics_preset(optics)
+    elif optics_of(design)[0] is None and "losses" not in gaps:
+        gaps["losses"] = f"design {pos.name!r} has no [optics] (give [losses] optics)"
     from echidna_sim.physics.fast_model import load_fast_model
 
     try:
@@ -129,7 +135,7 @@ def allocation_config(cfg: dict):
         exact=a["exact"],
         exact_time_limit_s=a["exact_time_limit_s"],
         exclusion_reading=a["exclusion_reading"],
-        error_fraction=pos["error_fraction"],
+        move_error_fraction=pos["move_error_fraction"],
         dither=pos["dither"],
         type_layout=pos["type_layout"],
     )

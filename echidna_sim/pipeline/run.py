@@ -18,6 +18,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from allocator.errors import InputError
+from allocator.params import ParameterError
 from echidna_sim import artifacts
 from echidna_sim.pipeline.plan import RunPlan, allocation_config, preflight
 from echidna_sim.pipeline.stages import (
@@ -192,7 +194,12 @@ def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, lo
     if plan.resources is not None and not runner.up_to_date(
         "allocation", alloc_params, alloc_inputs, read_alloc
     ):
-        check_memory(plan.resources, limit)  # before anything of the folder is changed
+        try:
+            check_memory(plan.resources, limit)  # before anything of the folder is changed
+        except ParameterError as exc:
+            if max_memory_gb is not None or limit is None:
+                raise  # the caller's limit (the command line's flag) or the memory available
+            raise InputError(exc.named("[allocate] max_memory_gb")) from None
     record = json.dumps({"config": cfg, "stages": names, "skipped": plan.skipped}, indent=2,
                         default=str) + "\n"  # fmt: skip
     write_text_atomic(out / "run.json", record)

@@ -33,7 +33,13 @@ import time
 from pathlib import Path
 
 from allocator.errors import InputError
-from echidna_sim.pipeline.run_config import DEFAULTS, read_toml, validate_run_config
+from allocator.params import ParameterError
+from echidna_sim.pipeline.run_config import (
+    DEFAULTS,
+    canonical_key,
+    read_toml,
+    validate_run_config,
+)
 from echidna_sim.pipeline.run_folder import SWEEP_LOCK
 from echidna_sim.pipeline.stages import digest
 
@@ -64,10 +70,11 @@ def _grid_key(where: str, key: str) -> list[tuple[str, str]]:
     if key == "seed":
         return [("allocate", "seed"), ("position", "seed")]
     section, dot, name = key.partition(".")
+    name = canonical_key(section, name)
     if not dot or section not in DEFAULTS or name not in DEFAULTS[section]:
         raise InputError(
             f"{where}: [grid] unknown key {key!r} (give 'section.key' of the run configuration, "
-            "e.g. 'positioner.error_fraction', or 'seed')"
+            "e.g. 'positioner.move_error_fraction', or 'seed')"
         )
     return [(section, name)]
 
@@ -262,17 +269,17 @@ def run_sweep(
         fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         lock.close()
-        raise InputError(f"--out {out}: folder in use by another sweep") from None
+        raise ParameterError("out", f"{out}: folder in use by another sweep") from None
     cluster = client = None
     try:
         if scheduler:
             try:
                 client = Client(scheduler, timeout="30s")
             except (ValueError, OSError, TimeoutError) as exc:
-                msg = f"--scheduler {scheduler}: cannot connect ({type(exc).__name__}: {exc})"
+                msg = f"{scheduler}: cannot connect ({type(exc).__name__}: {exc})"
                 if created:  # a bad address writes nothing
                     shutil.rmtree(out, ignore_errors=True)
-                raise InputError(msg.splitlines()[0]) from None
+                raise ParameterError("scheduler", msg.splitlines()[0]) from None
         else:
             import logging
 

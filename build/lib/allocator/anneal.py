@@ -30,8 +30,8 @@ import numpy as np
 from ._anneal_kernel import anneal_trials, park_all, quench
 from .candidates import Candidates
 from .conflicts import Conflicts
-from .errors import InputError
 from .merit import MeritModel
+from .params import ParameterError, check_fields, param
 
 __all__ = ["AnnealSettings", "AnnealResult", "anneal", "Problem", "make_problem", "rng_state"]
 
@@ -51,16 +51,15 @@ class AnnealSettings:
     still gains (measured by scripts/study_reassign.py).
     """
 
-    trials_per_sp: float = 1e5
-    beta_end: float | None = None
-    reassign: bool = False
-    quench: bool = True
+    trials_per_sp: float = param(1e5, "annealing trials per spine x pass (the paper's 1e5)",
+                                 gt=0, le=1e9)  # fmt: skip
+    beta_end: float | None = param(None, "final 1/T of the linear schedule (default 10, or 20 "
+                                   "with reassign)", gt=0)  # fmt: skip
+    reassign: bool = param(False, "allow direct reassignment moves (paper footnote 2)")
+    quench: bool = True  # the final fill of fibres the schedule left parked
 
     def __post_init__(self):
-        if not (np.isfinite(self.trials_per_sp) and self.trials_per_sp > 0):
-            raise InputError(f"--trials-per-sp must be positive, got {self.trials_per_sp}")
-        if self.beta_end is not None and not (np.isfinite(self.beta_end) and self.beta_end > 0):
-            raise InputError(f"--beta-end must be positive, got {self.beta_end}")
+        check_fields(self)
 
     @property
     def final_beta(self) -> float:
@@ -136,7 +135,7 @@ def anneal(
     sp = max(int(prob.active.size), 1)
     n_total = max(int(round(settings.trials_per_sp * sp)), 1)
     if n_total >= 2**62:
-        raise InputError(f"--trials-per-sp {settings.trials_per_sp:g} gives too many trials")
+        raise ParameterError("trials_per_sp", f"{settings.trials_per_sp:g} gives too many trials")
     beta0, beta1 = 1.0 / (1000.0 * sp), settings.final_beta
     choice = np.empty(n_fibres, dtype=np.int64)
     blocked = np.zeros(prob.conf_ptr.size - 1, dtype=np.int32)

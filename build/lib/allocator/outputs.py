@@ -24,6 +24,7 @@ __all__ = [
     "summary_dict",
     "SCHEMAS",
     "atomic_dir",
+    "design_cards",
     "remove_path",
     "package_versions",
 ]
@@ -236,11 +237,18 @@ def summary_dict(run: AllocationRun) -> dict:
     }
 
 
+def design_cards(name: str | None, digest: str | None) -> dict:
+    """FITS header cards naming the design a file was made with (``DESIGN``) and the SHA-256
+    of its file (``DESIGNSH``)."""
+    return {"DESIGN": str(name or "")[:68], "DESIGNSH": str(digest or "")}
+
+
 def write_allocation(run: AllocationRun, out_dir: str | Path) -> Path:
     """Write every output of ``run`` into ``out_dir`` atomically; returns the folder."""
     with atomic_dir(out_dir) as tmp:
         for name, table in _tables(run).items():
             assert table.colnames[: len(SCHEMAS[name])] == SCHEMAS[name], name
+            table.meta.update(design_cards(run.positioner.name, run.positioner.digest))
             table.write(tmp / name, format="fits")
         real = run.conflicts.b < run.candidates.n
         np.savez_compressed(

@@ -14,10 +14,10 @@ from .bounds import exact_optimum, group_max_flow_bound, lp_bound, max_flow_boun
 from .candidates import Candidates, build_candidates
 from .catalog import Catalog, poisson_catalog, read_catalog
 from .conflicts import Conflicts, build_conflicts
-from .errors import InputError
 from .lattice import Homes, build_homes
 from .merit import MeritModel
-from .positioner import EXCLUSION_READINGS, Positioner, load_positioner
+from .params import DEFAULT_SEED, ParameterError, check_fields, param
+from .positioner import DITHERS, EXCLUSION_READINGS, TYPE_LAYOUTS, Positioner, load_positioner
 from .resources import MAX_FIELD_DEG, ResourceEstimate, check_memory, estimate_allocation
 from .yields import yield_table
 
@@ -40,33 +40,33 @@ LP_MAX_CANDIDATES = 50_000  # beyond this the LP bound is computed only when ask
 class AllocationConfig:
     """Everything that determines an allocation; same config, same result."""
 
-    geometry: str = "desi-echidna"
-    catalog: str = "poisson"
-    field_deg: float | None = None
-    passes: int | None = None
-    seed: int = 0
+    geometry: str = param("desi-echidna", "design name or TOML file (echidna-sim presets)")
+    catalog: str = param("poisson", "poisson, desi-mock, 4most-high, 4most-low, or a "
+                         "FITS/ECSV/CSV catalogue")  # fmt: skip
+    field_deg: float | None = param(None, "side of the square field (default: the design's)",
+                                    unit="deg", gt=0, le=MAX_FIELD_DEG)  # fmt: skip
+    passes: int | None = param(None, "passes (default: the design's)", ge=1, le=100)
+    seed: int = param(DEFAULT_SEED, "random seed", ge=0, le=2**63 - 1)
     anneal: AnnealSettings = field(default_factory=AnnealSettings)
     merit: MeritModel = field(default_factory=MeritModel)
-    exact: bool = False
-    exact_time_limit_s: float = 300.0
+    exact: bool = param(False, "also solve the exact optimum by MILP (small fields) and write "
+                        "the gap")  # fmt: skip
+    exact_time_limit_s: float = param(300.0, "time limit of the MILP", unit="s", gt=0, le=1e6)
     disabled: tuple[int, ...] = ()
-    exclusion_reading: str = "separation"
-    error_fraction: float | None = None
-    dither: str | None = None
-    type_layout: str | None = None
+    exclusion_reading: str = param("separation", "the paper's exclusion radius as the minimum "
+                                   "separation, or as a keep-out radius",
+                                   choices=EXCLUSION_READINGS)  # fmt: skip
+    move_error_fraction: float | None = param(None, "the envelopes' maximum move error e, a "
+                                              "fraction of the move (default: the design's)",
+                                              gt=0, lt=1, aliases=("error_fraction",))  # fmt: skip
+    dither: str | None = param(None, "home dither between passes (default: the design's)",
+                               choices=DITHERS)  # fmt: skip
+    type_layout: str | None = param(None, "how spine types share the lattice (default: the "
+                                    "design's)", choices=TYPE_LAYOUTS)  # fmt: skip
     lp: bool | None = None  # None: when the field is small enough
 
     def __post_init__(self):
-        if self.exclusion_reading not in EXCLUSION_READINGS:
-            raise InputError(f"--exclusion-reading must be one of {EXCLUSION_READINGS}")
-        if not isinstance(self.seed, int | np.integer) or self.seed < 0:
-            raise InputError(f"--seed must be a non-negative integer, got {self.seed}")
-        if self.field_deg is not None and not (
-            isinstance(self.field_deg, int | float) and 0 < self.field_deg <= MAX_FIELD_DEG
-        ):
-            raise InputError(
-                f"--field-deg must be > 0 and <= {MAX_FIELD_DEG:g} deg, got {self.field_deg}"
-            )
+        check_fields(self)
 
 
 @dataclass
@@ -95,7 +95,7 @@ def resolve_positioner(cfg: AllocationConfig) -> Positioner:
     changes = {
         k: v
         for k, v in (
-            ("move_error_fraction", cfg.error_fraction),
+            ("move_error_fraction", cfg.move_error_fraction),
             ("dither", cfg.dither),
             ("type_layout", cfg.type_layout),
         )
@@ -192,10 +192,10 @@ def make_mock(name: str, pos: Positioner, homes: Homes, seed: int):
     mm_per_deg = 3600.0 * pos.plate_scale_mm_per_arcsec
     if name == "desi-mock":
         if len(pos.type_names) != 1:
-            raise InputError("--catalog desi-mock needs a design with one spine type")
+            raise ParameterError("catalog", "desi-mock needs a design with one spine type")
         return desi_mock(homes.field_mm, mm_per_deg, homes.n_passes, seed)
     if set(pos.type_names) != {"LR", "HR"}:
-        raise InputError(f"--catalog {name} needs a design with LR and HR spine types")
+        raise ParameterError("catalog", f"{name} needs a design with LR and HR spine types")
     return fourmost_mock(homes.field_mm, mm_per_deg, name.split("-")[1], seed, pos.type_names)
 
 

@@ -26,14 +26,29 @@ import os
 from dataclasses import asdict, dataclass
 
 from .errors import InputError
+from .params import check_fields, param
 
 __all__ = [
+    "MemoryLimit",
     "MAX_FIELD_DEG",
     "ResourceEstimate",
     "estimate_allocation",
     "check_memory",
     "available_memory_gb",
 ]
+
+
+@dataclass(frozen=True)
+class MemoryLimit:
+    """The memory an allocation may be estimated to need before it is refused."""
+
+    max_memory_gb: float | None = param(None, "refuse an allocation estimated above this "
+                                        "memory (default: the memory available at start)",
+                                        unit="GiB", gt=0, le=1e6)  # fmt: skip
+
+    def __post_init__(self):
+        check_fields(self)
+
 
 MAX_FIELD_DEG = 20.0  # the largest square field side any command accepts, degrees
 BASE_BYTES = 300e6
@@ -131,7 +146,7 @@ def check_memory(estimate: ResourceEstimate, max_memory_gb: float | None) -> Non
     """One-line ``InputError`` when the estimate exceeds the limit (default: what is available)."""
     limit = available_memory_gb() if max_memory_gb is None else float(max_memory_gb)
     if not (math.isfinite(estimate.memory_gb) and estimate.memory_gb <= limit):
-        source = "the memory available" if max_memory_gb is None else "--max-memory-gb"
+        source = "the memory available" if max_memory_gb is None else "max_memory_gb"
         raise InputError(
             f"the allocation would need about {estimate.memory_gb:.3g} GiB, above {source} "
             f"({limit:.3g} GiB): {estimate.describe()}; use a smaller field or a sparser "

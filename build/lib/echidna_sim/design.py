@@ -29,6 +29,7 @@ from pathlib import Path
 
 from allocator import InputError, Positioner, load_positioner, preset_names
 from allocator.positioner import is_design, read_design_text
+from echidna_sim.data import designs_dir
 from echidna_sim.optics.preset import OpticsPreset, optics_from_dict
 from echidna_sim.physics.spine_model import SpinePreset, preset_from_dict
 
@@ -81,19 +82,20 @@ def load_design(name_or_path: str | Path) -> Design:
         raise InputError(f"{source}: malformed TOML: {exc}") from None
     pos = load_positioner(name_or_path)
     spine = optics = None
+    path = str(designs_dir() / f"{name}.toml") if source.startswith("preset ") else source
     if is_design(raw):
         if "spine" in raw:
             if not pos.is_spine:
                 raise InputError(f"{source}: a {pos.kind} design has no [spine]")
             spine = preset_from_dict(_spine_dict(raw, source), name=_name(raw, "spine", source),
-                                     source=source)  # fmt: skip
+                                     source=path)  # fmt: skip
         elif "drive" in raw:
             raise InputError(f"{source}: [drive] needs a [spine]")
         if "optics" in raw:
             if spine is None:
                 raise InputError(f"{source}: [optics] needs a [spine] (the tilt it costs)")
             optics = optics_from_dict(_optics_dict(raw, spine, source),
-                                      name=_name(raw, "optics", source), source=source)  # fmt: skip
+                                      name=_name(raw, "optics", source), source=path)  # fmt: skip
     return Design(name, source, pos.digest, pos, spine, optics)
 
 
@@ -172,8 +174,7 @@ def spine_for_allocation(summary: dict, where: str, override: str | None = None)
         spine = design.spine
     else:
         spine = _legacy_spine(summary.get("positioner", {}))
-    record = {"design": None if design is None else design.record(), "spine": spine.name,
-              "spine_override": override}  # fmt: skip
+    record = _record(design) | {"spine": spine.name, "spine_override": override}
     return spine, record, notice
 
 
@@ -190,9 +191,13 @@ def optics_for_allocation(summary: dict, where: str, override: str | None = None
         optics = design.optics
     else:
         optics = load_optics_preset("desi")
-    record = {"design": None if design is None else design.record(), "optics": optics.name,
-              "optics_override": override}  # fmt: skip
+    record = _record(design) | {"optics": optics.name, "optics_override": override}
     return optics, record, notice
+
+
+def _record(design: Design | None) -> dict:
+    """A design's record; all None for a folder written before designs."""
+    return design.record() if design else {"name": None, "digest": None, "source": None}
 
 
 def _legacy_spine(positioner: dict) -> SpinePreset:

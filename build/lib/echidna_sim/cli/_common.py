@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import argparse
 import fcntl
-import math
 from pathlib import Path
 
 from allocator import InputError
+from allocator.params import ParameterError, add_options
+from allocator.resources import MemoryLimit
 from echidna_sim.pipeline.run_folder import LOCK, SWEEP_LOCK
 
-__all__ = ["Parser", "check_out_dir", "check_memory_limit", "one_line"]
+__all__ = ["Parser", "check_out_dir", "add_memory_option", "check_memory_limit", "one_line"]
 
 
 class Parser(argparse.ArgumentParser):
@@ -52,7 +53,13 @@ def one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
+def add_memory_option(parser) -> None:
+    """``--max-memory-gb``, defined once (``allocator.resources.MemoryLimit``)."""
+    add_options(parser, MemoryLimit)
+
+
 def check_memory_limit(value: float | None) -> float | None:
-    if value is not None and not (math.isfinite(value) and value > 0):
-        raise InputError(f"--max-memory-gb must be a positive number, got {value}")
-    return value
+    try:
+        return MemoryLimit(value).max_memory_gb
+    except ParameterError as exc:
+        raise InputError(f"--max-memory-gb {exc.problem}") from None

@@ -5,92 +5,43 @@ from __future__ import annotations
 from pathlib import Path
 
 from allocator import InputError
-from echidna_sim.cli._common import check_memory_limit, check_out_dir
+from allocator.params import DEFAULT_SEED, add_options, options_from
+from echidna_sim.cli._common import add_memory_option, check_memory_limit, check_out_dir
 
 __all__ = ["add_allocate_parser", "add_mock_parser", "add_presets_parser", "format_yields"]
 
 
+_ALLOCATION = (
+    "geometry",
+    "catalog",
+    "field_deg",
+    "passes",
+    "seed",
+    "move_error_fraction",
+    "dither",
+    "type_layout",
+    "exact",
+    "exact_time_limit_s",
+    "exclusion_reading",
+)
+_ANNEAL = ("trials_per_sp", "beta_end", "reassign")
+_MERIT = ("tilt_weight", "tilt_reading")
+
+
 def add_allocate_parser(sub) -> None:
+    from allocator import AllocationConfig, AnnealSettings, MeritModel
+
     a = sub.add_parser("allocate", help="allocate fibres to targets by simulated annealing")
-    a.add_argument("--geometry", required=True, help="preset name or positioner TOML file")
-    a.add_argument(
-        "--catalog",
-        required=True,
-        help="'poisson', a built-in mock ('desi-mock', '4most-high', '4most-low') or a "
-        "FITS/ECSV/CSV catalogue",
-    )
-    a.add_argument(
-        "--field-deg", type=float, help="side of the square field, degrees (default: the preset's)"
-    )
-    a.add_argument("--passes", type=int, help="number of passes (default: the preset's)")
-    a.add_argument("--seed", type=int, required=True, help="random seed (non-negative integer)")
-    a.add_argument(
-        "--trials-per-sp",
-        type=float,
-        default=1e5,
-        help="annealing trials per spine x pass (default 1e5, the paper's)",
-    )
-    a.add_argument(
-        "--beta-end",
-        type=float,
-        help="final 1/T of the linear schedule (default 10, or 20 with --reassign; "
-        "see allocator.anneal)",
-    )
-    a.add_argument(
-        "--reassign", action="store_true", help="allow direct reassignment moves (paper footnote 2)"
-    )
+    add_options(a, AllocationConfig, _ALLOCATION, required=("geometry", "catalog"))
+    add_options(a, AnnealSettings, _ANNEAL)
+    add_options(a, MeritModel, _MERIT)
     a.add_argument(
         "--no-quench",
         action="store_true",
         help="skip the final fill of fibres left parked by the schedule",
     )
-    a.add_argument(
-        "--exact",
-        action="store_true",
-        help="also solve the exact optimum by MILP (small fields) and write the gap",
-    )
-    a.add_argument(
-        "--exact-time-limit-s",
-        type=float,
-        default=300.0,
-        help="time limit of the MILP, seconds (default 300)",
-    )
     a.add_argument("--disabled", help="file listing disabled spine indices (text, one per line)")
-    a.add_argument(
-        "--exclusion-reading",
-        choices=("separation", "radius"),
-        default="separation",
-        help="the paper's exclusion radius as min separation, or as keep-out radius",
-    )
-    a.add_argument(
-        "--error-fraction",
-        type=float,
-        help="maximum move error e as a fraction of the move (default: the preset's)",
-    )
-    a.add_argument(
-        "--dither",
-        choices=("none", "r2", "random"),
-        help="home dither scheme between passes (default: the preset's)",
-    )
-    a.add_argument(
-        "--tilt-weight",
-        choices=("none", "quadratic", "half-quadratic"),
-        default="none",
-        help="tilt term of the merit (paper section 6)",
-    )
-    a.add_argument(
-        "--tilt-reading",
-        choices=("dwell", "greedy"),
-        default="dwell",
-        help="how the tilt term acts: on the merit a fibre holds only (dwell, default), or also on "
-        "the choice of target (greedy)",
-    )
-    a.add_argument(
-        "--max-memory-gb",
-        type=float,
-        help="refuse an allocation estimated above this memory, GiB (default: the memory "
-        "available at start)",
-    )
+    add_memory_option(a)
     a.add_argument("--no-progress", action="store_true", help="no progress bar")
     a.add_argument("--out", required=True, help="output folder")
     a.set_defaults(func=run_allocate_command)
@@ -107,7 +58,9 @@ def add_mock_parser(sub) -> None:
     mk.add_argument("--geometry", required=True, help="preset name or positioner TOML file")
     mk.add_argument("--field-deg", type=float, help="square field side (default: the preset's)")
     mk.add_argument("--passes", type=int, help="passes (default: the preset's)")
-    mk.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    mk.add_argument(
+        "--seed", type=int, default=DEFAULT_SEED, help=f"random seed (default {DEFAULT_SEED})"
+    )
     mk.add_argument("--ra-cen", type=float, default=150.0, help="field centre RA, deg")
     mk.add_argument("--dec-cen", type=float, default=2.0, help="field centre Dec, deg")
     mk.add_argument("--out", required=True, help="output FITS file")
@@ -139,33 +92,14 @@ def run_allocate_command(args) -> int:
     from allocator.outputs import write_allocation
 
     limit = check_memory_limit(args.max_memory_gb)
-    for name in ("field_deg", "error_fraction", "exact_time_limit_s"):
-        value = getattr(args, name)
-        if value is not None and not (value == value and value > 0 and value != float("inf")):
-            raise InputError(f"--{name.replace('_', '-')} must be a positive number, got {value}")
-    if args.error_fraction is not None and not args.error_fraction < 1:
-        raise InputError("--error-fraction must be below 1")
-    out = check_out_dir(args.out)
+    anneal = options_from(AnnealSettings, args, _ANNEAL) | {"quench": not args.no_quench}
     cfg = AllocationConfig(
-        geometry=args.geometry,
-        catalog=args.catalog,
-        field_deg=args.field_deg,
-        passes=args.passes,
-        seed=args.seed,
-        anneal=AnnealSettings(
-            trials_per_sp=args.trials_per_sp,
-            beta_end=args.beta_end,
-            reassign=args.reassign,
-            quench=not args.no_quench,
-        ),
-        merit=MeritModel(tilt_weight=args.tilt_weight, tilt_reading=args.tilt_reading),
-        exact=args.exact,
-        exact_time_limit_s=args.exact_time_limit_s,
+        **options_from(AllocationConfig, args, _ALLOCATION),
+        anneal=AnnealSettings(**anneal),
+        merit=MeritModel(**options_from(MeritModel, args, _MERIT)),
         disabled=_read_disabled(args.disabled) if args.disabled else (),
-        exclusion_reading=args.exclusion_reading,
-        error_fraction=args.error_fraction,
-        dither=args.dither,
     )
+    out = check_out_dir(args.out)
     run = run_allocation(cfg, progress=not args.no_progress, max_memory_gb=limit)
     write_allocation(run, out)
     print(format_yields(run))

@@ -7,7 +7,7 @@ import json
 import sys
 
 from allocator import InputError
-from echidna_sim.cli._common import check_memory_limit, check_out_dir
+from echidna_sim.cli._common import add_memory_option, check_memory_limit, check_out_dir
 
 __all__ = ["add_run_parser", "run_run_command", "add_sweep_parser", "run_sweep_command"]
 
@@ -16,16 +16,13 @@ def add_run_parser(sub) -> None:
     r = sub.add_parser(
         "run", help="catalogue -> allocate -> position -> check -> losses -> report, resumable"
     )
-    r.add_argument("config", help="run configuration TOML (see echidna_sim.pipeline.run_config)")
+    r.add_argument(
+        "config", help="run configuration TOML, or a built-in one by name (demo, tiny, desi_full)"
+    )
     r.add_argument("--out", required=True, help="output folder (an earlier run's is resumed)")
     r.add_argument("--no-progress", action="store_true", help="no progress bars")
     r.add_argument("--json", action="store_true", help="print the verdict as JSON")
-    r.add_argument(
-        "--max-memory-gb",
-        type=float,
-        help="refuse an allocation estimated above this memory, GiB (default: the config's "
-        "[allocate] max_memory_gb, else the memory available at start)",
-    )
+    add_memory_option(r)
     r.set_defaults(func=run_run_command)
 
 
@@ -38,8 +35,13 @@ def run_run_command(args) -> int:
     from echidna_sim.pipeline.verdict import format_verdict
 
     limit = check_memory_limit(args.max_memory_gb)
-    cfg = load_run_config(args.config)
-    text = Path(args.config).read_text()
+    config = Path(args.config)
+    if not config.exists() and not config.suffix:  # a built-in configuration: demo, tiny, ...
+        from echidna_sim.data import run_config_path
+
+        config = run_config_path(args.config)
+    cfg = load_run_config(config)
+    text = config.read_text()
     plan = preflight(cfg)  # the catalogue, the design, the estimate: before any folder
     log = (lambda line: print(line, file=sys.stderr)) if args.json else print
     try:

@@ -12,7 +12,6 @@ of physics against envelopes is the verdict: a collision the envelopes allowed i
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from allocator import InputError
-from allocator.outputs import atomic_dir, package_versions
+from allocator.outputs import atomic_dir, design_cards, package_versions
+from allocator.params import check_fields, param
 from echidna_sim.artifacts import Positioning, match_positioning, read_allocation, read_positioning
 from echidna_sim.collide.collisions import CheckResult, check_trajectories
 from echidna_sim.collide.shapes import SpineParts
@@ -32,9 +32,17 @@ __all__ = ["CheckConfig", "load_positioning", "run_check", "write_check"]
 class CheckConfig:
     positioning: str
     allocation: str
-    error_fraction: float | None = None  # None: the allocation's
-    path_slack_um: float | None = None  # None: one design step of the spine
-    resolution_um: float = 1.0
+    move_error_fraction: float | None = param(None, "the envelopes' e judged against (default: "
+                                              "the allocation's)", gt=0, lt=1,
+                                              aliases=("error_fraction",))  # fmt: skip
+    path_slack_um: float | None = param(None, "slack of the swept path between samples "
+                                        "(default: two design steps of the spine)", unit="um",
+                                        ge=0, le=1e4)  # fmt: skip
+    resolution_um: float = param(1.0, "bisection limit of the first contact time", unit="um",
+                                 gt=0, le=1e3)  # fmt: skip
+
+    def __post_init__(self):
+        check_fields(self)
 
 
 load_positioning = read_positioning  # the name this module's callers have used
@@ -128,13 +136,9 @@ class CheckRun:
 
 
 def run_check(cfg: CheckConfig) -> CheckRun:
-    if cfg.error_fraction is not None and not (0 < cfg.error_fraction < 1):
-        raise InputError(f"--error-fraction must lie in (0, 1), got {cfg.error_fraction}")
-    if not (math.isfinite(cfg.resolution_um) and cfg.resolution_um > 0):
-        raise InputError(f"--resolution-um must be positive, got {cfg.resolution_um}")
     pos = load_positioning(cfg.positioning)
     env, p = _allocation_envelopes(Path(cfg.allocation), pos)
-    e = float(env["error_fraction"]) if cfg.error_fraction is None else cfg.error_fraction
+    e = float(env["error_fraction"]) if cfg.move_error_fraction is None else cfg.move_error_fraction
     clearance = float(env["clearance_at_equal_height_mm"])
     parts = SpineParts.from_shape(pos.report["spine_geometry"])
     slack_mm = _path_slack_mm(cfg, pos)
@@ -176,6 +180,7 @@ def check_dict(run: CheckRun) -> dict:
     secs = run.seconds["collision_check"]
     return {
         "command": "check",
+        "design": run.positioning.report.get("design"),
         "parameters": {
             "positioning": str(Path(run.config.positioning).resolve()),
             "allocation": str(Path(run.config.allocation).resolve()),
@@ -230,6 +235,8 @@ def write_check(run: CheckRun, out: str | Path) -> None:
             "ENVELOPE_CONFLICT": run.envelope_conflict,
         }
     )
+    design = run.positioning.report.get("design") or {}
+    pairs.meta.update(design_cards(design.get("name"), design.get("digest")))
     with atomic_dir(out) as tmp:
         hits = pairs[pairs["COLLIDED"]]
         hits.remove_column("COLLIDED")

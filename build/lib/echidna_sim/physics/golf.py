@@ -35,13 +35,12 @@ design step vectors, summed over the moves where that direction carried at least
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from allocator import InputError
+from allocator.params import check_fields, param
 from echidna_sim.physics.calibration import StepCalibration
 
 __all__ = ["GolfSettings", "GolfResult", "run_golf", "Metrology"]
@@ -54,18 +53,31 @@ WEAK_RATIO = 0.5  # a spine whose median achievement is under this is weak
 
 @dataclass(frozen=True)
 class GolfSettings:
-    scheme: str = "golf"
-    error_fraction: float = 0.25
-    tolerance_um: float = 10.0
-    max_iterations: int = 12
-    metrology_noise_um: float = 2.0  # rms per axis of one tip measurement
-    dropout: float = 0.01  # probability a tip is not measured in one exposure
-    metrology_s: float = 3.0  # exposure, centroiding and planning, per iteration
-    settle_ms: float = 10.0  # simulated rest after each move (creep check)
-    creep_tol_um: float = 1.0
-    record_every: int = 4  # trajectory sample every this many cycles
-    stop_margin_sigma: float = 2.0  # stop at measured error <= tolerance - this x noise
-    golf_moves: int = 0  # moves shortened by golf: 0 = every move (the allocator's envelopes)
+    """The controller and its metrology; every field is a parameter (``allocator.params``)."""
+
+    scheme: str = param("golf", "golf shortens each move by the error fraction; naive does not",
+                        choices=SCHEMES)  # fmt: skip
+    error_fraction: float = param(0.25, "golf's e: each move is shortened by this fraction of it "
+                                  "(the controller's, not the envelopes')", gt=0, lt=1)  # fmt: skip
+    tolerance_um: float = param(10.0, "a spine is done when its tip is this close to its target",
+                                unit="um", gt=0)  # fmt: skip
+    max_iterations: int = param(12, "metrology-and-move iterations at most", ge=1)
+    metrology_noise_um: float = param(2.0, "rms per axis of one tip measurement", unit="um", ge=0)
+    dropout: float = param(0.01, "chance a tip is not measured in one exposure", ge=0, lt=1)
+    metrology_s: float = param(3.0, "exposure, centroiding and planning per iteration",
+                               unit="s", ge=0)  # fmt: skip
+    settle_ms: float = param(10.0, "simulated rest after each move (the creep check)",
+                             unit="ms", gt=0)  # fmt: skip
+    creep_tol_um: float = param(1.0, "tip drift during the rest that counts as creep",
+                                unit="um", gt=0)  # fmt: skip
+    record_every: int = param(4, "trajectory sample every this many drive cycles", ge=1)
+    stop_margin_sigma: float = param(2.0, "stop at a measured error <= tolerance - this x noise",
+                                     ge=0)  # fmt: skip
+    golf_moves: int = param(0, "shorten only the first K moves (the paper's text: 2); 0 = every "
+                            "move, as the allocator's envelopes assume", ge=0)  # fmt: skip
+
+    def __post_init__(self):
+        check_fields(self)
 
     @property
     def stop_um(self) -> float:
@@ -73,27 +85,6 @@ class GolfSettings:
         that the true error is within tolerance with ~98% confidence per axis."""
         return max(self.tolerance_um - self.stop_margin_sigma * self.metrology_noise_um,
                    0.25 * self.tolerance_um)  # fmt: skip
-
-    def __post_init__(self):
-        if self.scheme not in SCHEMES:
-            raise InputError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
-        checks = {
-            "error_fraction": 0 < self.error_fraction < 1,
-            "tolerance_um": self.tolerance_um > 0,
-            "max_iterations": isinstance(self.max_iterations, int) and self.max_iterations >= 1,
-            "metrology_noise_um": self.metrology_noise_um >= 0,
-            "dropout": 0 <= self.dropout < 1,
-            "metrology_s": self.metrology_s >= 0,
-            "settle_ms": self.settle_ms > 0,
-            "creep_tol_um": self.creep_tol_um > 0,
-            "record_every": isinstance(self.record_every, int) and self.record_every >= 1,
-            "stop_margin_sigma": self.stop_margin_sigma >= 0,
-            "golf_moves": isinstance(self.golf_moves, int) and self.golf_moves >= 0,
-        }
-        for key, ok in checks.items():
-            value = getattr(self, key)
-            if not ok or (isinstance(value, float) and not math.isfinite(value)):
-                raise InputError(f"positioning setting {key} = {value!r} is out of range")
 
 
 class Metrology:

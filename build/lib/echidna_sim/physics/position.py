@@ -17,6 +17,7 @@ import numpy as np
 
 from allocator import InputError
 from allocator.outputs import atomic_dir, package_versions
+from allocator.params import DEFAULT_SEED, ParameterError, check_fields, param
 from echidna_sim.artifacts import read_allocation
 from echidna_sim.design import spine_for_allocation
 from echidna_sim.physics.golf import GolfResult, GolfSettings, run_golf
@@ -37,28 +38,27 @@ BACKENDS = ("mujoco", "fast")
 @dataclass(frozen=True)
 class PositionConfig:
     allocation: str
-    pass_number: int
-    seed: int
-    backend: str = "mujoco"
-    spines: int | None = None
+    pass_number: int = param(1, "the pass positioned (from 1)", ge=1, le=100, flag="--pass")
+    seed: int = param(DEFAULT_SEED, "random seed of the spines' spreads and the metrology",
+                      ge=0, le=2**63 - 1)  # fmt: skip
+    backend: str = param("mujoco", "MuJoCo physics, or the fast move model fitted to it",
+                         choices=BACKENDS)  # fmt: skip
+    spines: int | None = param(None, "the N spines nearest the field centre", ge=1)
     region: tuple[float, float, float] | None = None
-    spine_preset: str | None = None
+    spine_preset: str | None = param(None, "spine preset, design or TOML (default: the "
+                                     "allocation's design's spine)", flag="--spine")  # fmt: skip
     golf: GolfSettings = field(default_factory=GolfSettings)
-    ideal: bool = False
+    ideal: bool = param(False, "no spreads between spines")
     faults: dict = field(default_factory=dict)  # name -> indices into the selected spines
-    zenith_deg: float | None = None
+    zenith_deg: float | None = param(None, "zenith distance of the focal plane", unit="deg",
+                                     ge=0, le=90)  # fmt: skip
 
     def __post_init__(self):
-        if self.backend not in BACKENDS:
-            raise InputError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise InputError(f"--seed must be a non-negative integer, got {self.seed!r}")
-        if self.spines is not None and self.spines < 1:
-            raise InputError(f"--spines must be a positive integer, got {self.spines}")
+        check_fields(self)
         if self.spines is not None and self.region is not None:
-            raise InputError("give --spines or --region, not both")
+            raise ParameterError("region", "and spines: give one, not both")
         if self.region is not None and not (np.isfinite(self.region).all() and self.region[2] > 0):
-            raise InputError(f"--region X Y R needs finite numbers and R > 0, got {self.region}")
+            raise ParameterError("region", f"X Y R needs finite numbers and R > 0: {self.region}")
         for name in self.faults:
             if name not in FAULTS:
                 raise InputError(f"unknown fault {name!r}; choose from {', '.join(FAULTS)}")
@@ -81,7 +81,9 @@ def load_pass(cfg: PositionConfig) -> PassSelection:
     homes, alloc, positioner = folder.homes, folder.allocation, folder.summary["positioner"]
     passes = sorted(set(int(p) for p in homes["PASS"]))
     if cfg.pass_number not in passes:
-        raise InputError(f"--pass {cfg.pass_number}: the allocation has passes {passes}")
+        raise ParameterError(
+            "pass_number", f"{cfg.pass_number}: the allocation has passes {passes}"
+        )
     h = homes[homes["PASS"] == cfg.pass_number]
     spine = np.asarray(h["SPINE"], int)
     pivots = np.stack([np.asarray(h["HOME_X_MM"], float), np.asarray(h["HOME_Y_MM"], float)], 1)
@@ -91,11 +93,13 @@ def load_pass(cfg: PositionConfig) -> PassSelection:
         x, y, r = cfg.region
         keep = np.hypot(pivots[:, 0] - x, pivots[:, 1] - y) <= r
         if not keep.any():
-            raise InputError(f"--region {x:g} {y:g} {r:g} holds no spine of pass {cfg.pass_number}")
+            raise ParameterError(
+                "region", f"{x:g} {y:g} {r:g} holds no spine of pass {cfg.pass_number}"
+            )
         order = np.nonzero(keep)[0]
     elif cfg.spines is not None:
         if cfg.spines > len(spine):
-            raise InputError(f"--spines {cfg.spines}: the pass has only {len(spine)} spines")
+            raise ParameterError("spines", f"{cfg.spines}: the pass has only {len(spine)} spines")
         dist = np.hypot(*(pivots - centre).T)
         order = np.sort(np.argsort(dist, kind="stable")[: cfg.spines])
     else:
@@ -117,9 +121,7 @@ def load_pass(cfg: PositionConfig) -> PassSelection:
             role[out] = "allocated"
         else:
             role[out] = "parked"
-    return PassSelection(
-        spine[order], pivots[order], target, tid, role, positioner, folder.summary
-    )
+    return PassSelection(spine[order], pivots[order], target, tid, role, positioner, folder.summary)
 
 
 @dataclass
@@ -152,7 +154,7 @@ def run_position(
     for name, idx in cfg.faults.items():
         bad = [i for i in idx if not 0 <= i < n]
         if bad:
-            raise InputError(f"--fault {name}: spine position(s) {bad} outside 0..{n - 1}")
+            raise ParameterError("fault", f"{name}: spine position(s) {bad} outside 0..{n - 1}")
     warnings = [notice] if notice else []
     offsets = sel.target_xy_mm - sel.pivot_xy_mm
     reach = np.hypot(*offsets.T)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from allocator import InputError
+from allocator.params import ParameterError
 from echidna_sim.physics.coulomb import reference_steps_um
 from echidna_sim.physics.field import FieldSim
 from echidna_sim.physics.nonideal import ideal_spine_params
@@ -117,14 +117,16 @@ def measure_step(
 ) -> StepMeasurement:
     """Drive one ideal spine (no spreads) of ``preset`` for ``cycles`` cycles along ``axis``."""
     if axis not in ("x", "y"):
-        raise InputError(f"--axis must be x or y, got {axis!r}")
+        raise ParameterError("axis", f"must be x or y, got {axis!r}")
     if not (isinstance(cycles, int) and 2 <= cycles <= 100000):
-        raise InputError(f"--cycles must be an integer from 2 to 100000, got {cycles!r}")
+        raise ParameterError("cycles", f"must be an integer from 2 to 100000, got {cycles!r}")
     params = ideal_spine_params(preset, 1)
     params.dead_zone_um[:] = preset.nonideal.dead_zone_um
     sim = FieldSim(preset, np.zeros((1, 2)), params, prescribe=prescribe)
     if preset.drive.axes == 3 and axis == "y":
-        raise InputError("--axis y needs a two-axis drive; this preset has three axes at 120 deg")
+        raise ParameterError(
+            "axis", "y needs a two-axis drive; this preset has three axes at 120 deg"
+        )
     direction = np.array([0 if axis == "x" else 2])
     k = 0 if axis == "x" else 1
     rec = sim.run([np.full(cycles, direction[0])], record_every=1, reverse=reverse)

@@ -129,7 +129,7 @@ def allocation_config(cfg: dict):
         exact=a["exact"],
         exact_time_limit_s=a["exact_time_limit_s"],
         exclusion_reading=a["exclusion_reading"],
-        error_fraction=pos["error_fraction"],
+        move_error_fraction=pos["move_error_fraction"],
         dither=pos["dither"],
         type_layout=pos["type_layout"],
     )

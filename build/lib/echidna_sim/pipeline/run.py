@@ -279,5 +279,3 @@ def _publish_report(out: Path, text: str, say) -> None:
         if top.exists():
             say("report.html does not verify (differs from report/report.html); rewritten")
         write_text_atomic(top, text)
-
-

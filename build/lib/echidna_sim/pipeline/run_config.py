@@ -1,7 +1,7 @@
 """The configuration of ``echidna-sim run``: a TOML file of seven sections, every key checked.
 
     [catalog]     source = "poisson" | "desi-mock" | "4most-high" | "4most-low" | a catalogue file
-    [positioner]  geometry, field_deg, passes, error_fraction, dither, type_layout
+    [positioner]  geometry, field_deg, passes, move_error_fraction, dither, type_layout
     [allocate]    seed, trials_per_sp, tilt_weight, tilt_reading, reassign, exact, ...,
                   max_memory_gb (a limit, not part of the allocation's key)
     [position]    pass, patch_spines (MuJoCo), field (fast model on every spine), golf settings
@@ -9,152 +9,158 @@
     [losses]      optics, focus, noise
     [report]      trajectories
 
-Every key has a default (``DEFAULTS``), so an empty file is a valid configuration.  An unknown
-section or key, a value of the wrong type or out of range, or a catalogue file that does not exist
-raises ``InputError`` with one line naming the file, the key and what is wrong.  A relative
-catalogue path is read relative to the configuration file.
+Each key is a parameter of the stage's own typed class (``SCHEMA``: section -> key -> class and
+field); its type, default, bounds, choices and help come from that field alone
+(``allocator.params``), and so do the checks here, the command line's options and the table in
+the README (``config_table``).  Every key has a default, so an empty file is a valid
+configuration.  An unknown section or key, a value of the wrong type or out of range, or a
+catalogue file that does not exist raises ``InputError`` with one line naming the file, the key
+and what is wrong.  A relative catalogue, design, spine or optics path is read relative to the
+configuration file.  Names of before (``[positioner] error_fraction``) are still accepted.
 """
 
 from __future__ import annotations
 
 import copy
-import math
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 
+from allocator import AllocationConfig, AnnealSettings, MeritModel
 from allocator.errors import InputError
+from allocator.params import ParameterError, check_fields, check_value, describe, fields_of, param
 from allocator.pipeline import MOCK_CATALOGS
-from allocator.resources import MAX_FIELD_DEG
+from allocator.resources import MemoryLimit
+from echidna_sim.collide.check import CheckConfig
+from echidna_sim.optics.losses import LossesConfig
+from echidna_sim.physics.golf import GolfSettings
+from echidna_sim.physics.position import PositionConfig
 
-__all__ = ["DEFAULTS", "load_run_config", "validate_run_config", "read_toml", "MOCK_SOURCES"]
+__all__ = [
+    "DEFAULTS",
+    "SCHEMA",
+    "RunStages",
+    "ReportSettings",
+    "load_run_config",
+    "validate_run_config",
+    "read_toml",
+    "config_table",
+    "MOCK_SOURCES",
+]
 
 # the built-in catalogues: Poisson and the allocator's mocks
 MOCK_SOURCES = ("poisson", *MOCK_CATALOGS)
 
-# section -> key -> default (None: the preset's or the tool's own default)
-DEFAULTS: dict[str, dict] = {
-    "catalog": {"source": "poisson"},
-    "positioner": {
-        "geometry": "desi-echidna",
-        "field_deg": None,
-        "passes": None,
-        "error_fraction": None,
-        "dither": None,
-        "type_layout": None,
-    },
+
+@dataclass(frozen=True)
+class RunStages:
+    """What ``run`` positions, beyond the ``position`` command's own parameters."""
+
+    patch_spines: int = param(19, "MuJoCo golf positioning of the N spines nearest the centre "
+                              "(0: none)", ge=0, le=10_000)  # fmt: skip
+    field: bool = param(True, "the fast move model on every spine of the pass")
+    spread_scale: float = param(1.0, "spreads of the fast model's spines, times the measured "
+                                "ones", ge=0, le=100)  # fmt: skip
+
+    def __post_init__(self):
+        check_fields(self)
+
+
+@dataclass(frozen=True)
+class ReportSettings:
+    trajectories: int = param(6, "spines whose golf paths the report draws", ge=0, le=100)
+
+    def __post_init__(self):
+        check_fields(self)
+
+
+def _keys(cls, *names: str) -> dict:
+    return {n: (cls, n) for n in names}
+
+
+# section -> TOML key -> (class, field): the one definition of every key is that field
+SCHEMA: dict[str, dict[str, tuple[type, str]]] = {
+    "catalog": {"source": (AllocationConfig, "catalog")},
+    "positioner": _keys(
+        AllocationConfig,
+        "geometry",
+        "field_deg",
+        "passes",
+        "move_error_fraction",
+        "dither",
+        "type_layout",
+    ),  # fmt: skip
     "allocate": {
-        "seed": 1,
-        "trials_per_sp": 1e5,
-        "tilt_weight": "none",
-        "tilt_reading": "dwell",
-        "reassign": False,
-        "exact": False,
-        "exact_time_limit_s": 300.0,
-        "exclusion_reading": "separation",
-        "max_memory_gb": None,
+        "seed": (AllocationConfig, "seed"),
+        **_keys(AnnealSettings, "trials_per_sp"),
+        **_keys(MeritModel, "tilt_weight", "tilt_reading"),
+        **_keys(AnnealSettings, "reassign"),
+        **_keys(AllocationConfig, "exact", "exact_time_limit_s", "exclusion_reading"),
+        **_keys(MemoryLimit, "max_memory_gb"),
     },
     "position": {
-        "pass": 1,
-        "patch_spines": 19,
-        "field": True,
-        "seed": 1,
-        "scheme": "golf",
-        "tolerance_um": 10.0,
-        "error_fraction": 0.25,
-        "max_iterations": 12,
-        "metrology_noise_um": 2.0,
-        "dropout": 0.01,
-        "golf_moves": 0,
-        "spread_scale": 1.0,
-        "spine": None,
+        "pass": (PositionConfig, "pass_number"),
+        **_keys(RunStages, "patch_spines", "field"),
+        **_keys(PositionConfig, "seed"),
+        **_keys(
+            GolfSettings,
+            "scheme",
+            "tolerance_um",
+            "error_fraction",
+            "max_iterations",
+            "metrology_noise_um",
+            "dropout",
+            "golf_moves",
+        ),  # fmt: skip
+        **_keys(RunStages, "spread_scale"),
+        "spine": (PositionConfig, "spine_preset"),
     },
-    "check": {"resolution_um": 1.0, "path_slack_um": None},
-    "losses": {"optics": None, "focus": None, "noise": None},
-    "report": {"trajectories": 6},
+    "check": _keys(CheckConfig, "resolution_um", "path_slack_um"),
+    "losses": _keys(LossesConfig, "optics", "focus", "noise"),
+    "report": _keys(ReportSettings, "trajectories"),
 }
-
-_CHOICES = {
-    ("positioner", "dither"): ("none", "r2", "random"),
-    ("positioner", "type_layout"): ("stripes", "sublattice", "random"),
-    ("allocate", "tilt_weight"): ("none", "quadratic", "half-quadratic"),
-    ("allocate", "tilt_reading"): ("dwell", "greedy"),
-    ("allocate", "exclusion_reading"): ("separation", "radius"),
-    ("position", "scheme"): ("golf", "naive"),
-    ("losses", "focus"): ("best", "rms", "home"),
-    ("losses", "noise"): ("sky", "background", "source"),
-}
-# (section, key) -> (type, lower, upper, lower inclusive); the upper bound is inclusive, except
-# for the fractions in _BELOW_ONE, which must stay below it
-_NUMBERS = {
-    ("positioner", "field_deg"): (float, 0.0, MAX_FIELD_DEG, False),
-    ("positioner", "passes"): (int, 1, 100, True),
-    ("positioner", "error_fraction"): (float, 0.0, 1.0, False),
-    ("allocate", "seed"): (int, 0, 2**63 - 1, True),
-    ("allocate", "trials_per_sp"): (float, 0.0, 1e9, False),
-    ("allocate", "exact_time_limit_s"): (float, 0.0, 1e6, False),
-    ("allocate", "max_memory_gb"): (float, 0.0, 1e6, False),
-    ("position", "pass"): (int, 1, 100, True),
-    ("position", "patch_spines"): (int, 0, 10_000, True),
-    ("position", "seed"): (int, 0, 2**63 - 1, True),
-    ("position", "tolerance_um"): (float, 0.0, 1e4, False),
-    ("position", "error_fraction"): (float, 0.0, 1.0, False),
-    ("position", "max_iterations"): (int, 1, 1000, True),
-    ("position", "metrology_noise_um"): (float, 0.0, 1e3, True),
-    ("position", "dropout"): (float, 0.0, 1.0, True),
-    ("position", "golf_moves"): (int, 0, 1000, True),
-    ("position", "spread_scale"): (float, 0.0, 100.0, True),
-    ("check", "resolution_um"): (float, 0.0, 1e3, False),
-    ("check", "path_slack_um"): (float, 0.0, 1e4, True),
-    ("report", "trajectories"): (int, 0, 100, True),
-}
-_BELOW_ONE = {
-    ("positioner", "error_fraction"),
-    ("position", "error_fraction"),
-    ("position", "dropout"),
-}
-_BOOLS = {("allocate", "reassign"), ("allocate", "exact"), ("position", "field")}
-_STRINGS = {
-    ("catalog", "source"),
-    ("positioner", "geometry"),
-    ("losses", "optics"),
-    ("position", "spine"),
+_FIELDS = {s: {k: fields_of(c)[n] for k, (c, n) in keys.items()} for s, keys in SCHEMA.items()}
+# section -> key -> default (None: the design's or the tool's own default)
+DEFAULTS: dict[str, dict] = {s: {k: f.default for k, f in fs.items()} for s, fs in _FIELDS.items()}
+# section -> a name of before -> its key now
+ALIASES: dict[str, dict[str, str]] = {
+    s: {a: k for k, f in fs.items() for a in f.meta.aliases} for s, fs in _FIELDS.items()
 }
 
 
-def _check_value(where: str, section: str, key: str, value):
-    name = f"{where}: [{section}] {key}"
-    if value is None:
-        if DEFAULTS[section][key] is None:
-            return None
-        raise InputError(f"{name} must be given a value")
-    sk = (section, key)
-    if sk in _BOOLS:
-        if not isinstance(value, bool):
-            raise InputError(f"{name} must be true or false, got {value!r}")
-        return value
-    if sk in _NUMBERS:
-        kind, lo, hi, lo_in = _NUMBERS[sk]
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise InputError(f"{name} must be a number, got {value!r}")
-        if kind is int and not (isinstance(value, int) or float(value).is_integer()):
-            raise InputError(f"{name} must be an integer, got {value!r}")
-        hi_in = sk not in _BELOW_ONE
-        if (
-            not math.isfinite(value)
-            or value > hi
-            or value < lo
-            or (value == lo and not lo_in)
-            or (value == hi and not hi_in)
-        ):
-            lower = f"{'>=' if lo_in else '>'} {lo:g}"
-            upper = f"{'<=' if hi_in else '<'} {hi:g}"
-            raise InputError(f"{name} must be {lower} and {upper}, got {value!r}")
-        return int(value) if kind is int else float(value)
-    if not isinstance(value, str) or not value.strip():
-        raise InputError(f"{name} must be a non-empty string, got {value!r}")
-    if sk in _CHOICES and value not in _CHOICES[sk]:
-        raise InputError(f"{name} must be one of {', '.join(_CHOICES[sk])}, got {value!r}")
-    return value
+def canonical_key(section: str, key: str) -> str:
+    """The key's name now (a name of before maps to it)."""
+    return ALIASES.get(section, {}).get(key, key)
+
+
+def _check_value(where: str, section: str, key: str, value, given: str | None = None):
+    try:
+        return check_value(_FIELDS[section][key], value)
+    except ParameterError as exc:
+        raise InputError(f"{where}: [{section}] {given or key} {exc.problem}") from None
+
+
+def config_table() -> str:
+    """The README's configuration table, generated from ``SCHEMA``."""
+    lines = ["| section | key | default | meaning |", "|---|---|---|---|"]
+    for section, fields in _FIELDS.items():
+        first = True
+        for key, f in fields.items():
+            default = "-" if f.default is None else f"`{_toml(f.default)}`"
+            also = f"; also `{'`, `'.join(f.meta.aliases)}`" if f.meta.aliases else ""
+            text = describe(f.__class__(f.name, f.kind, f.nullable, None, f.meta)) + also
+            lines.append(f"| {'`[' + section + ']`' if first else ''} | `{key}` | {default} | "
+                         f"{text} |")  # fmt: skip
+            first = False
+    return "\n".join(lines) + "\n"
+
+
+def _toml(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return f'"{value}"'
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def validate_run_config(raw: dict, where: str = "config", base_dir: Path | None = None) -> dict:
@@ -167,13 +173,18 @@ def validate_run_config(raw: dict, where: str = "config", base_dir: Path | None 
             raise InputError(f"{where}: unknown section [{section}] (known: {', '.join(DEFAULTS)})")
         if not isinstance(body, dict):
             raise InputError(f"{where}: [{section}] must be a table of keys")
-        for key, value in body.items():
+        seen: dict[str, str] = {}
+        for given, value in body.items():
+            key = canonical_key(section, given)
             if key not in DEFAULTS[section]:
                 raise InputError(
-                    f"{where}: [{section}] unknown key {key!r} "
+                    f"{where}: [{section}] unknown key {given!r} "
                     f"(known: {', '.join(DEFAULTS[section])})"
                 )
-            cfg[section][key] = _check_value(where, section, key, value)
+            if key in seen:
+                raise InputError(f"{where}: [{section}] {given} and {seen[key]} are one key")
+            seen[key] = given
+            cfg[section][key] = _check_value(where, section, key, value, given)
     source = cfg["catalog"]["source"]
     if source not in MOCK_SOURCES:
         path = Path(source)
