@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .catalog import Catalog
+from .catalog import Catalog, inverse_gnomonic_deg
 from .mocks import gaussian_field, points_from_field, power_law_w, thomas_points, uniform_points
 
 __all__ = [
@@ -216,8 +216,6 @@ def mock_table(mock: MockCatalog, type_names, plate_scale_mm_per_arcsec, ra0_deg
     NUMOBS (what a survey plans with), CLASS, SPINE_TYPE, and NUMOBS_TRUE (what it turns out to
     need; for Ly-alpha candidates known only after their first observation)."""
     from astropy.table import Table
-
-    from .catalog import inverse_gnomonic_deg
 
     c = mock.catalog
     ra, dec = inverse_gnomonic_deg(c.x_mm, c.y_mm, ra0_deg, dec0_deg, plate_scale_mm_per_arcsec)

@@ -1,4 +1,4 @@
-"""Clustered point sets for mock catalogues, generated with no data download (issue 6).
+"""Clustered point sets for mock catalogues, generated with no data download.
 
 * ``lognormal_points``: a log-normal density field whose points have a requested angular
   correlation w(theta) (a power law for galaxies).  The Gaussian field G has correlation

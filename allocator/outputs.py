@@ -25,6 +25,8 @@ __all__ = [
     "SCHEMAS",
     "atomic_dir",
     "design_cards",
+    "allocation_tables",
+    "summary_json",
     "remove_path",
     "package_versions",
 ]
@@ -113,7 +115,8 @@ class atomic_dir:
         return False
 
 
-def _tables(run: AllocationRun) -> dict:
+def allocation_tables(run: AllocationRun) -> dict:
+    """The tables of an allocation folder, by file name, as ``write_allocation`` writes them."""
     from astropy.table import Table
 
     cands, cat, homes = run.candidates, run.catalog, run.homes
@@ -246,7 +249,7 @@ def design_cards(name: str | None, digest: str | None) -> dict:
 def write_allocation(run: AllocationRun, out_dir: str | Path) -> Path:
     """Write every output of ``run`` into ``out_dir`` atomically; returns the folder."""
     with atomic_dir(out_dir) as tmp:
-        for name, table in _tables(run).items():
+        for name, table in allocation_tables(run).items():
             assert table.colnames[: len(SCHEMAS[name])] == SCHEMAS[name], name
             table.meta.update(design_cards(run.positioner.name, run.positioner.digest))
             table.write(tmp / name, format="fits")
@@ -258,16 +261,15 @@ def write_allocation(run: AllocationRun, out_dir: str | Path) -> Path:
             park_candidate=run.conflicts.a[~real],
             park_fibre=run.conflicts.b[~real] - run.candidates.n,
         )
-        with open(tmp / "summary.json", "w") as fh:
-            json.dump(
-                _finite_json(summary_dict(run)),
-                fh,
-                indent=2,
-                default=_json_default,
-                allow_nan=False,
-            )
-            fh.write("\n")
+        (tmp / "summary.json").write_text(summary_json(run))
     return Path(out_dir)
+
+
+def summary_json(run: AllocationRun) -> str:
+    """``summary.json``'s text: strict JSON (NaN and infinities are null)."""
+    text = json.dumps(_finite_json(summary_dict(run)), indent=2, default=_json_default,
+                      allow_nan=False)  # fmt: skip
+    return text + "\n"
 
 
 def _finite_json(obj):

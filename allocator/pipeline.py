@@ -16,9 +16,11 @@ from .catalog import Catalog, poisson_catalog, read_catalog
 from .conflicts import Conflicts, build_conflicts
 from .lattice import Homes, build_homes
 from .merit import MeritModel
+from .mock_catalogs import desi_mock, fourmost_mock
 from .params import DEFAULT_SEED, ParameterError, check_fields, param
 from .positioner import DITHERS, EXCLUSION_READINGS, TYPE_LAYOUTS, Positioner, load_positioner
 from .resources import MAX_FIELD_DEG, ResourceEstimate, check_memory, estimate_allocation
+from .strategy import run_survey
 from .yields import yield_table
 
 __all__ = [
@@ -187,7 +189,6 @@ def run_allocation(
 
 def make_mock(name: str, pos: Positioner, homes: Homes, seed: int):
     """The built-in mock ``name`` on the field of ``homes`` (one-line errors for a misfit)."""
-    from .mock_catalogs import desi_mock, fourmost_mock
 
     mm_per_deg = 3600.0 * pos.plate_scale_mm_per_arcsec
     if name == "desi-mock":
@@ -201,7 +202,6 @@ def make_mock(name: str, pos: Positioner, homes: Homes, seed: int):
 
 def _run_mock(cfg, pos, homes, timings, t, max_memory_gb) -> AllocationRun:
     """A mock catalogue through the survey strategy (``strategy.run_survey``)."""
-    from .strategy import run_survey
 
     mock = make_mock(cfg.catalog, pos, homes, cfg.seed)
     timings["catalogue"] = time.perf_counter() - t

@@ -172,7 +172,7 @@ def design_of_allocation(summary: dict, where: str) -> tuple[Design | None, str 
         return None, (f"{where} was written before designs recorded their digest: its spine and "
                       "optics are matched by spine length and pitch, as then")  # fmt: skip
     source = pos.get("source") or summary.get("parameters", {}).get("geometry") or pos.get("name")
-    geometry = source[len("preset "):] if source.startswith("preset ") else source
+    geometry = source[len("preset ") :] if source.startswith("preset ") else source
     try:
         design = load_design(geometry)
     except InputError as exc:

@@ -16,25 +16,16 @@ import argparse
 import json
 import statistics
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
-from echidna_sim.artifacts import read_check
-from echidna_sim.cli import main as _cli
+from allocator import AllocationConfig, AnnealSettings, run_allocation
+from echidna_sim.artifacts import allocation_of
 from echidna_sim.collide._segment_kernel import segment_distances
 from echidna_sim.collide.shapes import FclSpine, SpineParts, spine_axes
 from echidna_sim.design import load_spine_preset
 from echidna_sim.physics.spine_model import spine_shape
-
-
-def cli(args: list[str]) -> int:
-    rc = _cli(args)
-    if rc not in (0, 1):  # 1: the check found a collision, a valid outcome here
-        raise SystemExit(f"echidna-sim {args[0]} failed with exit code {rc}")
-    return rc
 
 
 def prefilter_rate(n: int = 1_000_000) -> float:
@@ -74,19 +65,24 @@ def main(argv=None) -> int:
     }
     print(f"prefilter: {out['prefilter_pairs_per_s'] / 1e6:.1f} M segment pairs/s (one core)")
     print(f"FCL: {out['fcl_part_pairs_per_s'] / 1e3:.1f} k part-pair distance queries/s")
-    work = Path(tempfile.mkdtemp(prefix="bench-collisions-"))
-    cli(["allocate", "--geometry", "4most-aesop", "--catalog", "poisson", "--field-deg",
-         str(args.field_deg), "--seed", "1", "--trials-per-sp", "1e4", "--no-progress",
-         "--out", str(work / "alloc")])  # fmt: skip
-    cli(["position", "--allocation", str(work / "alloc"), "--pass", "1", "--backend", "fast",
-         "--seed", "1", "--no-progress", "--out", str(work / "pos")])  # fmt: skip
+    from echidna_sim.collide.check import CheckConfig, check_dict, run_check
+    from echidna_sim.physics.position import PositionConfig, positioning_of, run_position
+
+    alloc = allocation_of(run_allocation(AllocationConfig(
+        geometry="4most-aesop", field_deg=args.field_deg, seed=1,
+        anneal=AnnealSettings(trials_per_sp=1e4),
+    )))  # fmt: skip
+    pos = positioning_of(
+        run_position(
+            PositionConfig("(in memory)", pass_number=1, backend="fast", seed=1), allocation=alloc
+        )
+    )
     walls = []
-    for r in range(args.repeats):
+    for _ in range(args.repeats):
         t0 = time.perf_counter()
-        cli(["check", "--positioning", str(work / "pos"), "--allocation", str(work / "alloc"),
-             "--out", str(work / f"check-{r}")])  # fmt: skip
+        chk = run_check(CheckConfig("(in memory)", "(in memory)"), pos, alloc)
         walls.append(time.perf_counter() - t0)
-    report = read_check(work / "check-0").report
+    report = check_dict(chk)
     out["field"] = {
         "spines": report["counts"]["spines"],
         "neighbour_pairs": report["counts"]["neighbour_pairs"],

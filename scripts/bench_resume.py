@@ -12,15 +12,15 @@ time, the bytes verified and the verification rate, for each field size.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from echidna_sim.cli import main as cli
+from echidna_sim.pipeline.plan import preflight
+from echidna_sim.pipeline.run import run_pipeline
+from echidna_sim.pipeline.run_config import load_run_config
 
 CONFIG = """
 [positioner]
@@ -38,13 +38,13 @@ patch_spines = 3
 
 
 def _run(config: Path, out: Path) -> tuple[float, str]:
-    buf = io.StringIO()
+    """One ``run`` of ``config`` into ``out``, as the command does it: seconds, stage lines."""
+    lines: list[str] = []
     t0 = time.perf_counter()
-    with contextlib.redirect_stdout(buf):
-        rc = cli(["run", str(config), "--out", str(out), "--no-progress"])
-    if rc not in (0, 1):
-        raise SystemExit(f"run exited {rc}")
-    return time.perf_counter() - t0, buf.getvalue()
+    cfg = load_run_config(config)
+    run_pipeline(cfg, out, progress=False, config_text=config.read_text(), log=lines.append,
+                 plan=preflight(cfg))  # fmt: skip
+    return time.perf_counter() - t0, "\n".join(lines)
 
 
 def main(argv=None) -> int:

@@ -4,11 +4,12 @@ the fitted spread and twice it, two- and three-axis drives.
     python scripts/calibrate_envelopes.py [--geometry desi-echidna] [--field-deg 0.6]
         [--passes 3] [--out calibration-out]
 
-Runs ``echidna-sim calibrate`` (``echidna_sim.collide.calibrate``) and prints its table: for
-every e, the yield of an allocation with those envelopes, and over the passes of one permissive
-allocation (e = 0.05) positioned with the fast model, the collisions the envelopes of e missed,
-the collisions they forbade, and the safe pairs they forbade (conservatism); then the smallest
-safe e with its 95% bound on the miss rate.  ``calibration.png`` is the trade-off plot.
+Calls ``echidna_sim.collide.calibrate.run_calibration`` (what ``echidna-sim calibrate`` runs)
+and prints its table: for every e, the yield of an allocation with those envelopes, and over
+the passes of one permissive allocation (e = 0.05) positioned with the fast model, the
+collisions the envelopes of e missed, the collisions they forbade, and the safe pairs they
+forbade (conservatism); then the smallest safe e with its 95% bound on the miss rate.
+``calibration.png`` is the trade-off plot.
 """
 
 from __future__ import annotations
@@ -16,7 +17,12 @@ from __future__ import annotations
 import argparse
 import sys
 
-from echidna_sim.cli import main as cli
+from echidna_sim.collide.calibrate import (
+    CalibrationConfig,
+    format_calibration,
+    run_calibration,
+    write_calibration,
+)
 
 
 def main(argv=None) -> int:
@@ -30,13 +36,17 @@ def main(argv=None) -> int:
     ap.add_argument("--spread-scales", default="1,2")
     ap.add_argument("--out", default="calibration-out")
     args = ap.parse_args(argv)
-    return cli(
-        ["calibrate", "--geometry", args.geometry, "--catalog", args.catalog,
-         "--field-deg", str(args.field_deg), "--passes", str(args.passes),
-         "--seed", str(args.seed), "--error-fractions", "0.05,0.11,0.18,0.25,0.34,0.43",
-         "--schemes", "golf,naive", "--spread-scales", args.spread_scales, "--axes", args.axes,
-         "--out", args.out]
+    cfg = CalibrationConfig(
+        geometry=args.geometry, catalog=args.catalog, field_deg=args.field_deg,
+        passes=args.passes, seed=args.seed,
+        error_fractions=(0.05, 0.11, 0.18, 0.25, 0.34, 0.43), schemes=("golf", "naive"),
+        spread_scales=tuple(float(s) for s in args.spread_scales.split(",")),
+        axes=tuple(int(a) for a in args.axes.split(",")),
     )  # fmt: skip
+    result = run_calibration(cfg)
+    write_calibration(result, args.out)
+    print(format_calibration(result))
+    return 0
 
 
 if __name__ == "__main__":

@@ -9,7 +9,8 @@ it with FCL; then the same passes positioned naively (Figure 1a, straight at the
 checked against the same envelopes; an allocation with thin envelopes (e = 0.05) positioned by
 both schemes, whose real move errors (~6% of a move) exceed them, which must show the checker
 finding the collisions the envelopes missed; and a MuJoCo patch around the closest allocated pair
-of pass 1.  Everything goes through the command line.
+of pass 1.  Every step is a library call on artifacts in memory (``allocation_of``,
+``positioning_of``): nothing is written but the clustered catalogues.
 """
 
 from __future__ import annotations
@@ -22,16 +23,33 @@ from pathlib import Path
 
 import numpy as np
 
-from echidna_sim.artifacts import read_allocation, read_check
-from echidna_sim.cli import main as _cli
+from allocator import AllocationConfig, AnnealSettings, run_allocation
+from echidna_sim.artifacts import allocation_of
+from echidna_sim.collide.check import CheckConfig, check_dict, run_check
+from echidna_sim.physics.golf import GolfSettings
+from echidna_sim.physics.position import PositionConfig, positioning_of, run_position
+
+MEMORY = "(in memory)"  # what the configs record of the folders their artifacts came from
 
 
-def cli(args: list[str]) -> int:
-    """Run one command; stop on anything but success (0) or a found collision (1)."""
-    rc = _cli(args)
-    if rc not in (0, 1):
-        raise SystemExit(f"echidna-sim {' '.join(args[:1])} failed with exit code {rc}")
-    return rc
+def allocate(geometry, catalog, field_deg, passes, trials_per_sp, e=None):
+    run = run_allocation(AllocationConfig(
+        geometry=geometry, catalog=catalog, field_deg=field_deg, passes=passes, seed=3,
+        anneal=AnnealSettings(trials_per_sp=trials_per_sp), move_error_fraction=e,
+    ))  # fmt: skip
+    return allocation_of(run)
+
+
+def position(alloc, pass_number, scheme="golf", e=0.25, backend="fast", region=None):
+    cfg = PositionConfig(
+        MEMORY,
+        pass_number=pass_number,
+        seed=pass_number,
+        backend=backend,
+        region=region,
+        golf=GolfSettings(scheme=scheme, error_fraction=e),
+    )
+    return positioning_of(run_position(cfg, allocation=alloc))
 
 
 FIELDS = {"desi-echidna": 5, "4most-aesop": 3}
@@ -70,13 +88,12 @@ def clustered_catalog(path: Path, geometry: str, field_deg: float, passes: int, 
     table.write(path, format="fits", overwrite=True)
 
 
-def check(alloc: Path, pos: Path, out: Path) -> dict:
-    cli(["check", "--positioning", str(pos), "--allocation", str(alloc), "--out", str(out)])
-    return read_check(out).report
+def check(alloc, pos) -> dict:
+    return check_dict(run_check(CheckConfig(MEMORY, MEMORY), pos, alloc))
 
 
-def closest_pair_region(alloc: Path) -> tuple[float, float, float]:
-    a = read_allocation(alloc).allocation
+def closest_pair_region(alloc) -> tuple[float, float, float]:
+    a = alloc.allocation
     a = a[a["PASS"] == 1]
     xy = np.stack([np.asarray(a["X_MM"]), np.asarray(a["Y_MM"])], 1)
     home = np.stack([np.asarray(a["HOME_X_MM"]), np.asarray(a["HOME_Y_MM"])], 1)
@@ -102,7 +119,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--field-deg", type=float, default=1.0)
     ap.add_argument("--trials-per-sp", type=float, default=1e4)
-    ap.add_argument("--work", help="keep the run folders here (default: a temporary folder)")
+    ap.add_argument(
+        "--work", help="keep the clustered catalogues here (default: a temporary folder)"
+    )
     ap.add_argument("--no-mujoco", action="store_true")
     ap.add_argument("--json-out")
     args = ap.parse_args(argv)
@@ -117,44 +136,24 @@ def main(argv=None) -> int:
             if catalog == "clustered":
                 cat_arg = str(base.with_suffix(".fits"))
                 clustered_catalog(Path(cat_arg), geometry, args.field_deg, passes, 11)
-            alloc = base / "allocation"
-            cli(["allocate", "--geometry", geometry, "--catalog", cat_arg,
-                 "--field-deg", str(args.field_deg), "--passes", str(passes), "--seed", "3",
-                 "--trials-per-sp", str(args.trials_per_sp), "--no-progress",
-                 "--out", str(alloc)])  # fmt: skip
+            alloc = allocate(geometry, cat_arg, args.field_deg, passes, args.trials_per_sp)
             golf, naive = {}, {}
             for p in range(1, passes + 1):
                 for scheme, total in (("golf", golf), ("naive", naive)):
-                    pos = base / f"pos-{scheme}-{p}"
-                    cli(["position", "--allocation", str(alloc), "--pass", str(p),
-                         "--backend", "fast", "--scheme", scheme, "--seed", str(p),
-                         "--no-progress", "--out", str(pos)])  # fmt: skip
-                    add(total, check(alloc, pos, base / f"check-{scheme}-{p}"))
+                    add(total, check(alloc, position(alloc, p, scheme)))
             row = {"golf_fast": golf, "naive_fast": naive}
             # thin envelopes (e = 0.05) allow close pairs that a real first move can reach:
             # the physics must find collisions the envelopes missed, for both schemes
-            thin = base / "allocation-e0.05"
-            cli(["allocate", "--geometry", geometry, "--catalog", cat_arg,
-                 "--field-deg", str(args.field_deg), "--passes", str(passes), "--seed", "3",
-                 "--trials-per-sp", str(args.trials_per_sp), "--error-fraction", "0.05",
-                 "--no-progress", "--out", str(thin)])  # fmt: skip
+            thin = allocate(geometry, cat_arg, args.field_deg, passes, args.trials_per_sp, 0.05)
             for scheme in ("golf", "naive"):
                 total = {}
                 for p in range(1, passes + 1):
-                    pos = base / f"pos-thin-{scheme}-{p}"
-                    cli(["position", "--allocation", str(thin), "--pass", str(p),
-                         "--backend", "fast", "--scheme", scheme, "--error-fraction", "0.05",
-                         "--seed", str(p), "--no-progress", "--out", str(pos)])  # fmt: skip
-                    add(total, check(thin, pos, base / f"check-thin-{scheme}-{p}"))
+                    add(total, check(thin, position(thin, p, scheme, e=0.05)))
                 row[f"{scheme}_fast_e0.05"] = total
             if not args.no_mujoco:
-                x, y, r = closest_pair_region(alloc)
-                pos = base / "pos-mujoco"
-                cli(["position", "--allocation", str(alloc), "--pass", "1", "--region",
-                     str(x), str(y), str(r), "--seed", "1", "--no-progress",
-                     "--out", str(pos)])  # fmt: skip
+                region = closest_pair_region(alloc)
                 mj = {}
-                add(mj, check(alloc, pos, base / "check-mujoco"))
+                add(mj, check(alloc, position(alloc, 1, backend="mujoco", region=region)))
                 row["golf_mujoco_closest_pair"] = mj
             results[name] = row
     print()
@@ -181,7 +180,7 @@ def main(argv=None) -> int:
           f"{naive_hits} collisions found; golf with e = 0.05: {thin_hits} missed")  # fmt: skip
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(results, indent=2, default=float) + "\n")
-    print(f"run folders: {work}")
+    print(f"clustered catalogues: {work}")
     ok = golf_missed == 0 and naive_hits + thin_hits > 0
     if golf_missed:
         print("FAILED: the paper's envelopes missed collisions under golf")

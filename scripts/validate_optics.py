@@ -1,4 +1,4 @@
-"""Validate the optics quadratures against Monte Carlo rays (issue 5: within 0.5%).
+"""Validate the optics quadratures against Monte Carlo rays (they must agree within 0.5%).
 
     python scripts/validate_optics.py [--rays 4000000] [--seed 1]
 

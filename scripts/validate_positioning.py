@@ -1,4 +1,4 @@
-"""Validation of golf positioning on MuJoCo: the figures of issue 3's closing note.
+"""Validation of golf positioning on MuJoCo: the figures of docs/validation.md.
 
     python scripts/validate_positioning.py [--seeds 202 203 204] [--json-out FILE]
 

@@ -1,4 +1,4 @@
-"""The ``losses`` and ``optics`` commands end to end, and their bad input (issue 5)."""
+"""The ``losses`` and ``optics`` commands end to end, and their bad input."""
 
 import json
 import math

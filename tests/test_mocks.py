@@ -1,4 +1,4 @@
-"""Clustered mocks, the DESI mock's counts, and the survey strategy (issue 6)."""
+"""Clustered mocks, the DESI mock's counts, and the survey strategy."""
 
 import json
 

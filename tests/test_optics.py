@@ -1,4 +1,4 @@
-"""Optics losses: closed forms, Monte Carlo rays, presets and bad input (issue 5)."""
+"""Optics losses: closed forms, Monte Carlo rays, presets and bad input."""
 
 import math
 

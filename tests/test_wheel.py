@@ -4,6 +4,7 @@ environment, and run from a folder outside the checkout, with no PYTHONPATH and 
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -21,8 +22,11 @@ def _run(cmd, cwd, env, timeout=600):
 
 @pytest.mark.slow
 def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
+    source = tmp_path / "source"  # a clean copy: no build/ of an earlier build in the wheel
+    skip = (".git", ".venv", "build", "dist", "*.egg-info", "__pycache__", "demo-out", "*-out")
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(*skip))
     wheels = tmp_path / "wheels"
-    subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q",
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(source), "--no-deps", "-q",
                     "-w", str(wheels)], check=True, capture_output=True)  # fmt: skip
     (wheel,) = wheels.glob("echidna_sim-*.whl")
     venv = tmp_path / "venv"

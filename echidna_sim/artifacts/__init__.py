@@ -21,14 +21,16 @@ readers are the first.
 """
 
 from echidna_sim.artifacts._io import Column, quiet, read_json, read_table
-from echidna_sim.artifacts.allocation import AllocationFolder, read_allocation
+from echidna_sim.artifacts.allocation import AllocationFolder, allocation_of, read_allocation
 from echidna_sim.artifacts.check import CheckFolder, read_check
 from echidna_sim.artifacts.losses import LossesFolder, read_losses
 from echidna_sim.artifacts.positioning import (
     TRAJECTORY_KEYS,
     Positioning,
+    check_positioning,
     match_positioning,
     read_positioning,
+    save_positioning,
 )
 from echidna_sim.artifacts.run import read_report, read_run_record
 
@@ -42,7 +44,10 @@ __all__ = [
     "read_json",
     "read_table",
     "read_allocation",
+    "allocation_of",
     "read_positioning",
+    "check_positioning",
+    "save_positioning",
     "match_positioning",
     "read_check",
     "read_losses",

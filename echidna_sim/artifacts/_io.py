@@ -53,6 +53,11 @@ def read_json(path: Path, keys: tuple[str, ...] = ()) -> dict:
         obj = json.loads(path.read_text())
     except (ValueError, OSError, UnicodeDecodeError) as exc:
         fail(path, f"unreadable JSON ({exc})".splitlines()[0])
+    return check_json(obj, path, keys)
+
+
+def check_json(obj, path: Path, keys: tuple[str, ...] = ()) -> dict:
+    """``obj`` is a JSON object with the given top-level keys (each a non-null value)."""
     if not isinstance(obj, dict):
         fail(path, "not a JSON object")
     missing = [k for k in keys if obj.get(k) is None]
@@ -87,6 +92,12 @@ def read_table(path: Path, columns: tuple[Column, ...], rows: int | None = None)
             table = Table.read(path, format=fmt)
     except Exception as exc:  # astropy raises many types for a file that is not a table
         fail(path, f"unreadable {fmt.split('.')[-1].upper()} table ({exc})".splitlines()[0])
+    return check_table(table, columns, path, rows)
+
+
+def check_table(table, columns: tuple[Column, ...], path: Path, rows: int | None = None):
+    """``table`` (read from ``path``, or made in memory) with ``columns`` checked as
+    ``read_table`` checks them, and string columns decoded alike."""
     if rows is not None and len(table) != rows:
         fail(path, f"{len(table)} rows, expected {rows}")
     for col in columns:
@@ -119,6 +130,15 @@ def read_table(path: Path, columns: tuple[Column, ...], rows: int | None = None)
             fail(path, f"column {col.name} holds {values.max()}, above {col.hi:g}")
         if np.ma.isMaskedArray(c) and col.kind == "float":
             table[col.name] = data  # NaN where FITS had a null
+        elif not np.asarray(c).dtype.isnative:  # FITS is big-endian: same values, native order
+            raw = np.asarray(np.ma.getdata(c))
+            table[col.name] = raw.astype(raw.dtype.newbyteorder("="))
+    for name in table.colnames:  # the columns not checked: decoded and native all the same
+        data = np.asarray(np.ma.getdata(table[name]))
+        if data.dtype.kind == "S":
+            table[name] = np.char.strip(data.astype(str))
+        elif data.dtype.kind in "biuf" and not data.dtype.isnative:
+            table[name] = data.astype(data.dtype.newbyteorder("="))
     return table
 
 

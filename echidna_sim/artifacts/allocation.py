@@ -4,16 +4,20 @@ conflicts.npz, checked against each other."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from allocator.errors import InputError
+from allocator.outputs import allocation_tables, summary_json
 from echidna_sim.artifacts._io import (
     HOME_TOLERANCE_MM,
     TILT_SLACK,
     Column,
+    check_json,
+    check_table,
     fail,
     integer,
     keys_in,
@@ -26,7 +30,7 @@ from echidna_sim.artifacts._io import (
 
 @dataclass
 class AllocationFolder:
-    folder: Path
+    folder: Path | None  # None: made in memory (``allocation_of``)
     summary: dict
     homes: object  # astropy Table, one row per (pass, spine)
     allocation: object  # one row per allocated fibre
@@ -42,9 +46,12 @@ class AllocationFolder:
         return np.stack([np.asarray(h["HOME_X_MM"])[rows], np.asarray(h["HOME_Y_MM"])[rows]], 1)
 
 
-def _summary(folder: Path) -> tuple[dict, int, int, int, int, int]:
-    path = folder / "summary.json"
-    s = read_json(path, ("positioner", "parameters", "counts", "yields"))
+_SUMMARY_KEYS = ("positioner", "parameters", "counts", "yields")
+_MEMORY = Path("(allocation in memory)")
+
+
+def _summary(s: dict, path: Path) -> tuple[dict, int, int, int, int, int]:
+    check_json(s, path, _SUMMARY_KEYS)
     if not isinstance(s["positioner"], dict) or not isinstance(s["counts"], dict):
         fail(path, "positioner and counts must be tables")
     n_spines = integer(path, s, "counts", "spines", lo=1)
@@ -92,15 +99,34 @@ def read_allocation(folder: str | Path, full: bool = False) -> AllocationFolder:
     for name in ("summary.json", "homes.fits", "allocation.fits", "targets.fits"):
         if not (folder / name).is_file():
             raise InputError(f"{folder}: missing {name} (not an allocation folder?)")
-    summary, n_s, n_p, n_t, n_c, made = _summary(folder)
-    types = _type_names(folder / "summary.json", summary)
-    homes_path, alloc_path, tpath = (folder / n for n in ("homes.fits", "allocation.fits",
-                                                          "targets.fits"))  # fmt: skip
-    homes = read_table(
-        homes_path,
+    summary = read_json(folder / "summary.json", _SUMMARY_KEYS)
+    tables = {n: read_table(folder / n, ()) for n in ("homes.fits", "allocation.fits",
+                                                      "targets.fits")}  # fmt: skip
+    return check_allocation(summary, tables, folder, full)
+
+
+def allocation_of(run) -> AllocationFolder:
+    """The allocation of an ``allocator`` run, in memory, as ``read_allocation`` would give it
+    after ``allocator.outputs.write_allocation``: the same tables and summary, the same checks."""
+
+    tables = {n: t for n, t in allocation_tables(run).items() if n != "candidates.fits"}
+    return check_allocation(json.loads(summary_json(run)), tables, None)
+
+
+def check_allocation(summary: dict, tables: dict, folder: Path | None, full: bool = False):
+    """Check an allocation's summary and tables against each other (``folder``: where they were
+    read from, None for one in memory)."""
+    base = folder if folder is not None else _MEMORY
+    summary, n_s, n_p, n_t, n_c, made = _summary(summary, base / "summary.json")
+    types = _type_names(base / "summary.json", summary)
+    homes_path, alloc_path, tpath = (base / n for n in ("homes.fits", "allocation.fits",
+                                                        "targets.fits"))  # fmt: skip
+    homes = check_table(
+        tables["homes.fits"],
         (Column("PASS", "int", 1, n_p), Column("SPINE", "int", 0, n_s - 1),
          Column("SPINE_TYPE", "str"), Column("HOME_X_MM", "float"), Column("HOME_Y_MM", "float"),
          Column("DISABLED", "bool")),
+        homes_path,
         rows=n_s * n_p,
     )  # fmt: skip
     expect_pass = np.repeat(np.arange(1, n_p + 1), n_s)
@@ -113,11 +139,12 @@ def read_allocation(folder: str | Path, full: bool = False) -> AllocationFolder:
     if bad_type.any():
         k = int(np.flatnonzero(bad_type)[0])
         fail(homes_path, f"column SPINE_TYPE: {homes['SPINE_TYPE'][k]!r} is not a spine type")
-    targets = read_table(
-        tpath,
+    targets = check_table(
+        tables["targets.fits"],
         (Column("TARGETID", "int"), Column("CLASS", "str"), Column("PRIORITY", "float"),
          Column("NUMOBS", "int", 0), Column("NOBS", "int", 0), Column("X_MM", "float"),
          Column("Y_MM", "float")),
+        tpath,
         rows=n_t,
     )  # fmt: skip
     tid = np.asarray(targets["TARGETID"], np.int64)
@@ -125,12 +152,13 @@ def read_allocation(folder: str | Path, full: bool = False) -> AllocationFolder:
     sorted_tid = tid[order]
     if sorted_tid.size > 1 and np.any(sorted_tid[1:] == sorted_tid[:-1]):
         fail(tpath, "column TARGETID: duplicate ids")
-    alloc = read_table(
-        alloc_path,
+    alloc = check_table(
+        tables["allocation.fits"],
         (Column("PASS", "int", 1, n_p), Column("SPINE", "int", 0, n_s - 1),
          Column("SPINE_TYPE", "str"), Column("TARGETID", "int"), Column("X_MM", "float"),
          Column("Y_MM", "float"), Column("HOME_X_MM", "float"), Column("HOME_Y_MM", "float"),
          Column("TILT", "float", 0.0, 1.0 + TILT_SLACK), Column("TILT_DEG", "float", 0.0, 90.0)),
+        alloc_path,
         rows=made,
     )  # fmt: skip
     a_pass = np.asarray(alloc["PASS"], np.int64)
@@ -156,7 +184,7 @@ def read_allocation(folder: str | Path, full: bool = False) -> AllocationFolder:
     if np.any(nobs != np.asarray(targets["NOBS"])):
         fail(tpath, "column NOBS: differs from the observations in allocation.fits")
     out = AllocationFolder(folder, summary, homes, alloc, targets, n_s, n_p, types)
-    if full:
+    if full and folder is not None:
         _check_candidates(out, n_c, sorted_tid)
     return out
 

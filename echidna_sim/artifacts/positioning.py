@@ -3,14 +3,17 @@ and trajectories.npz, and its match against the allocation it positions."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from allocator.errors import InputError
+from allocator.outputs import atomic_dir
 from echidna_sim.artifacts._io import (
     HOME_TOLERANCE_MM,
+    check_json,
     fail,
     integer,
     number,
@@ -22,6 +25,7 @@ from echidna_sim.artifacts.allocation import AllocationFolder
 TRAJECTORY_KEYS = ("t", "tip_xyz_mm", "pivot_xyz_mm", "spine", "target_xy_mm", "iteration_end_s")
 LENGTH_TOLERANCE = 1e-3  # relative: every tip must lie at the spine length from its pivot
 ROLES = ("allocated", "parked", "disabled")
+_REPORT_KEYS = ("spine_geometry", "parameters", "spines", "totals")
 
 
 @dataclass
@@ -41,16 +45,38 @@ class Positioning:
 
 def read_positioning(folder: str | Path) -> Positioning:
     """A positioning folder (``position``'s output, ``run``'s position stages), checked."""
-    from echidna_sim.collide.shapes import SpineParts
-
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError(f"{folder}: no such positioning folder")
     for name in ("trajectories.npz", "positioning.json"):
         if not (folder / name).is_file():
             raise InputError(f"{folder}: missing {name} (not a positioning folder?)")
-    jpath = folder / "positioning.json"
-    report = read_json(jpath, ("spine_geometry", "parameters", "spines", "totals"))
+    report = read_json(folder / "positioning.json", _REPORT_KEYS)
+    arrays = read_npz(folder / "trajectories.npz", TRAJECTORY_KEYS)
+    return check_positioning(report, arrays, folder)
+
+
+def save_positioning(pos: Positioning, folder: str | Path) -> None:
+    """Write ``pos`` as a positioning folder (atomically): ``trajectories.npz`` holds its
+    arrays, ``positioning.json`` its report."""
+
+    with atomic_dir(folder) as tmp:
+        np.savez_compressed(tmp / "trajectories.npz", **pos.arrays)
+        text = json.dumps(pos.report, indent=2, allow_nan=False)
+        (tmp / "positioning.json").write_text(text + "\n")
+
+
+def check_positioning(report: dict, arrays: dict, folder: Path | None) -> Positioning:
+    """Check a positioning's report and arrays against each other (``folder``: where they were
+    read from, None for one in memory)."""
+    from echidna_sim.collide.shapes import SpineParts
+
+    base = folder if folder is not None else Path("(positioning in memory)")
+    jpath = base / "positioning.json"
+    check_json(report, jpath, _REPORT_KEYS)
+    missing = [k for k in TRAJECTORY_KEYS if k not in arrays]
+    if missing:
+        fail(base / "trajectories.npz", f"missing array(s) {', '.join(missing)}")
     if not isinstance(report["spine_geometry"], dict):
         fail(jpath, "spine_geometry must be a table (not a positioning?)")
     try:
@@ -78,8 +104,7 @@ def read_positioning(folder: str | Path) -> Positioning:
     spines = report["spines"]
     if not isinstance(spines, list) or not all(isinstance(x, dict) for x in spines):
         fail(jpath, "spines must be a list of tables")
-    where = folder / "trajectories.npz"
-    arrays = read_npz(where, TRAJECTORY_KEYS)
+    where = base / "trajectories.npz"
     t, tip, pivot = arrays["t"], arrays["tip_xyz_mm"], arrays["pivot_xyz_mm"]
     n = len(pivot) if pivot.ndim == 2 else -1
     shapes = {

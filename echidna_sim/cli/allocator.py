@@ -4,8 +4,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from allocator import InputError
+from allocator import (
+    AllocationConfig,
+    AnnealSettings,
+    InputError,
+    MeritModel,
+    build_homes,
+    load_positioner,
+    preset_names,
+    run_allocation,
+)
+from allocator.mock_catalogs import mock_table
+from allocator.outputs import write_allocation
 from allocator.params import DEFAULT_SEED, add_options, options_from
+from allocator.pipeline import make_mock, resolve_positioner
 from echidna_sim.cli._common import add_memory_option, check_memory_limit, check_out_dir
 
 __all__ = ["add_allocate_parser", "add_mock_parser", "add_presets_parser", "format_yields"]
@@ -29,7 +41,6 @@ _MERIT = ("tilt_weight", "tilt_reading")
 
 
 def add_allocate_parser(sub) -> None:
-    from allocator import AllocationConfig, AnnealSettings, MeritModel
 
     a = sub.add_parser("allocate", help="allocate fibres to targets by simulated annealing")
     add_options(a, AllocationConfig, _ALLOCATION, required=("geometry", "catalog"))
@@ -88,8 +99,6 @@ def _read_disabled(path: str) -> tuple[int, ...]:
 
 
 def run_allocate_command(args) -> int:
-    from allocator import AllocationConfig, AnnealSettings, MeritModel, run_allocation
-    from allocator.outputs import write_allocation
 
     limit = check_memory_limit(args.max_memory_gb)
     anneal = options_from(AnnealSettings, args, _ANNEAL) | {"quench": not args.no_quench}
@@ -145,10 +154,6 @@ def run_mock_command(args) -> int:
 
     import numpy as np
 
-    from allocator import AllocationConfig, build_homes
-    from allocator.mock_catalogs import mock_table
-    from allocator.pipeline import make_mock, resolve_positioner
-
     if not (-90 < args.dec_cen < 90 and np.isfinite(args.ra_cen)):
         raise InputError("--dec-cen must lie in (-90, 90) and --ra-cen be finite")
     if args.seed < 0:
@@ -179,7 +184,6 @@ def run_mock_command(args) -> int:
 
 
 def run_presets_command(args) -> int:
-    from allocator import load_positioner, preset_names
 
     keys = (
         "kind",

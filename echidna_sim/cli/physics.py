@@ -309,7 +309,12 @@ def add_calibrate_parser(sub) -> None:
 
 
 def run_calibrate_command(args) -> int:
-    from echidna_sim.collide.calibrate import CalibrationConfig, run_calibration, write_calibration
+    from echidna_sim.collide.calibrate import (
+        CalibrationConfig,
+        format_calibration,
+        run_calibration,
+        write_calibration,
+    )
 
     _number("field-deg", args.field_deg)
     if args.passes < 1:
@@ -333,26 +338,5 @@ def run_calibrate_command(args) -> int:
     )
     result = run_calibration(cfg, progress=not args.no_progress)
     write_calibration(result, out)
-    head = f"{'scheme':<7}{'spread':>7}{'axes':>5}{'e':>6}{'yield %':>9}{'pair-moves':>12}"
-    head += f"{'missed':>8}{'hit+forbid':>11}{'conservative':>13}{'safe+allowed':>13}"
-    print(head)
-    for r in result["rows"]:
-        print(
-            f"{r['scheme']:<7}{r['spread_scale']:>7g}{r['axes']:>5}{r['error_fraction']:>6g}"
-            f"{r['yield_pct']:>9.2f}{r['pair_moves']:>12}{r.get('collided_allowed_missed', 0):>8}"
-            f"{r.get('collided_forbidden', 0):>11}{r.get('safe_forbidden_conservative', 0):>13}"
-            f"{r.get('safe_allowed', 0):>13}"
-        )
-    for b in result["smallest_safe"]:
-        e = b["smallest_safe_error_fraction"]
-        rate = b["miss_rate_upper_95pct"]
-        print(
-            f"{b['scheme']}, spread x{b['spread_scale']:g}, {b['axes']} axes: smallest safe e = "
-            + (
-                f"{e:g} (yield {b['yield_pct_at_smallest']:.2f}%"
-                + (f"; miss rate < {rate:.1e} per allowed pair and pass at 95%)" if rate else ")")
-                if e is not None
-                else "none in the grid"
-            )
-        )
+    print(format_calibration(result))
     return 0

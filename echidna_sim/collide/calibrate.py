@@ -21,17 +21,17 @@ grid points tried.
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
-from allocator import InputError
+from allocator import AllocationConfig, AnnealSettings, run_allocation
+from allocator.outputs import atomic_dir
 from allocator.params import DEFAULT_SEED, ParameterError
+from echidna_sim.artifacts import allocation_of
 
-__all__ = ["CalibrationConfig", "run_calibration", "write_calibration"]
+__all__ = ["CalibrationConfig", "run_calibration", "write_calibration", "format_calibration"]
 
 PAPER_GRID = (0.11, 0.25, 0.43)
 
@@ -63,9 +63,8 @@ class CalibrationConfig:
             raise ParameterError("axes", "must be 2 and/or 3")
 
 
-def _allocate(cfg: CalibrationConfig, e: float, out: Path):
-    from allocator import AllocationConfig, AnnealSettings, run_allocation
-    from allocator.outputs import write_allocation
+def _allocate(cfg: CalibrationConfig, e: float):
+    """``(yield %, allocation)``: the allocation with envelopes of ``e``, in memory."""
 
     run = run_allocation(
         AllocationConfig(
@@ -74,32 +73,19 @@ def _allocate(cfg: CalibrationConfig, e: float, out: Path):
             anneal=AnnealSettings(trials_per_sp=cfg.trials_per_sp, reassign=True),
         )
     )  # fmt: skip
-    write_allocation(run, out)
-    return run.yields["total"]["target_yield_pct"]
+    return run.yields["total"]["target_yield_pct"], allocation_of(run)
 
 
 def run_calibration(cfg: CalibrationConfig, progress: bool = True) -> dict:
-    """Allocate, position and check every combination; the allocations and positionings live in
-    a temporary folder that is always removed, and an error never names it."""
-    work = Path(tempfile.mkdtemp(prefix="calibrate-"))
-    try:
-        return _calibrate(cfg, progress, work)
-    except InputError as exc:
-        raise InputError(str(exc).replace(str(work), "(calibration work folder)")) from None
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-
-
-def _calibrate(cfg: CalibrationConfig, progress: bool, work: Path) -> dict:
+    """Allocate, position and check every combination, in memory (nothing is written until
+    ``write_calibration``)."""
     from echidna_sim.collide.check import CheckConfig, confusion, run_check
     from echidna_sim.physics.golf import GolfSettings
-    from echidna_sim.physics.position import PositionConfig, run_position, write_position
+    from echidna_sim.physics.position import PositionConfig, positioning_of, run_position
 
-    yields = {}
-    for e in sorted(set(cfg.error_fractions)):
-        yields[e] = _allocate(cfg, e, work / f"alloc-{e:g}")
-    permissive = work / "alloc-permissive"
-    permissive_yield = _allocate(cfg, cfg.permissive_e, permissive)
+    yields = {e: _allocate(cfg, e)[0] for e in sorted(set(cfg.error_fractions))}
+    permissive_yield, permissive = _allocate(cfg, cfg.permissive_e)
+    where = "(permissive allocation)"  # what the configs record of the folders they came from
     rows = []
     total = len(cfg.schemes) * len(cfg.spread_scales) * len(cfg.axes) * len(cfg.error_fractions)
     bar = None
@@ -114,16 +100,16 @@ def _calibrate(cfg: CalibrationConfig, progress: bool, work: Path) -> dict:
                     tally = {"pairs": 0, "pair_moves": 0, "min_clearance_mm": np.inf}
                     for p in range(1, cfg.passes + 1):
                         pcfg = PositionConfig(
-                            allocation=str(permissive), pass_number=p, seed=cfg.seed + p,
+                            allocation=where, pass_number=p, seed=cfg.seed + p,
                             backend="fast",
                             golf=GolfSettings(scheme=scheme, error_fraction=e),
                         )  # fmt: skip
-                        run = run_position(pcfg, fast_options={"spread_scale": scale, "axes": axes})
-                        pos_dir = work / f"pos-{scheme}-{scale:g}-{axes}-{e:g}-{p}"
-                        write_position(run, pos_dir)
+                        options = {"spread_scale": scale, "axes": axes}
+                        run = run_position(pcfg, fast_options=options, allocation=permissive)
                         chk = run_check(
-                            CheckConfig(str(pos_dir), str(permissive), move_error_fraction=e)
-                        )
+                            CheckConfig("(positioning)", where, move_error_fraction=e),
+                            positioning_of(run), permissive,
+                        )  # fmt: skip
                         for key, value in confusion(chk).items():
                             tally[key] = tally.get(key, 0) + value
                         allowed = ~chk.envelope_conflict
@@ -200,8 +186,6 @@ def write_calibration(result: dict, out: str | Path) -> None:
     import matplotlib.pyplot as plt
     from astropy.table import Table
 
-    from allocator.outputs import atomic_dir
-
     rows = result["rows"]
     with atomic_dir(out) as tmp:
         table = Table(
@@ -247,3 +231,30 @@ def write_calibration(result: dict, out: str | Path) -> None:
         fig.tight_layout()
         fig.savefig(tmp / "calibration.png", dpi=120, metadata={"Software": None})
         plt.close(fig)
+
+
+def format_calibration(result: dict) -> str:
+    """The table ``calibrate`` prints: every row, then the smallest safe e of each set-up."""
+    head = f"{'scheme':<7}{'spread':>7}{'axes':>5}{'e':>6}{'yield %':>9}{'pair-moves':>12}"
+    head += f"{'missed':>8}{'hit+forbid':>11}{'conservative':>13}{'safe+allowed':>13}"
+    lines = [head]
+    for r in result["rows"]:
+        lines.append(
+            f"{r['scheme']:<7}{r['spread_scale']:>7g}{r['axes']:>5}{r['error_fraction']:>6g}"
+            f"{r['yield_pct']:>9.2f}{r['pair_moves']:>12}{r.get('collided_allowed_missed', 0):>8}"
+            f"{r.get('collided_forbidden', 0):>11}{r.get('safe_forbidden_conservative', 0):>13}"
+            f"{r.get('safe_allowed', 0):>13}"
+        )
+    for b in result["smallest_safe"]:
+        e = b["smallest_safe_error_fraction"]
+        rate = b["miss_rate_upper_95pct"]
+        lines.append(
+            f"{b['scheme']}, spread x{b['spread_scale']:g}, {b['axes']} axes: smallest safe e = "
+            + (
+                f"{e:g} (yield {b['yield_pct_at_smallest']:.2f}%"
+                + (f"; miss rate < {rate:.1e} per allowed pair and pass at 95%)" if rate else ")")
+                if e is not None
+                else "none in the grid"
+            )
+        )
+    return "\n".join(lines)

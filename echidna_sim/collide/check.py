@@ -19,9 +19,16 @@ from pathlib import Path
 import numpy as np
 
 from allocator import InputError
+from allocator.envelopes import envelopes_conflict
 from allocator.outputs import atomic_dir, design_cards, package_versions
 from allocator.params import check_fields, param
-from echidna_sim.artifacts import Positioning, match_positioning, read_allocation, read_positioning
+from echidna_sim.artifacts import (
+    AllocationFolder,
+    Positioning,
+    match_positioning,
+    read_allocation,
+    read_positioning,
+)
 from echidna_sim.collide.collisions import CheckResult, check_trajectories
 from echidna_sim.collide.shapes import SpineParts
 
@@ -48,9 +55,9 @@ class CheckConfig:
 load_positioning = read_positioning  # the name this module's callers have used
 
 
-def _allocation_envelopes(folder: Path, pos: Positioning) -> tuple[dict, int]:
+def _allocation_envelopes(alloc: AllocationFolder, pos: Positioning) -> tuple[dict, int]:
     """The allocation's envelope parameters and the pass, after checking it matches."""
-    alloc = read_allocation(folder)
+    folder = alloc.folder if alloc.folder is not None else Path("(allocation in memory)")
     try:
         env = alloc.summary["constraints"]["envelopes"]
         float(env["error_fraction"]), float(env["clearance_at_equal_height_mm"])
@@ -93,7 +100,6 @@ def contact_iterations(collided, t_first_s, iteration_end_s) -> np.ndarray:
 
 
 def envelope_conflicts(pos: Positioning, pairs: np.ndarray, e: float, clearance: float):
-    from allocator.envelopes import envelopes_conflict
 
     out = np.zeros(len(pairs), bool)
     for k, (i, j) in enumerate(pairs):
@@ -135,9 +141,16 @@ class CheckRun:
         return int(np.sum(moved[pairs[:, 0]] | moved[pairs[:, 1]]))
 
 
-def run_check(cfg: CheckConfig) -> CheckRun:
-    pos = load_positioning(cfg.positioning)
-    env, p = _allocation_envelopes(Path(cfg.allocation), pos)
+def run_check(
+    cfg: CheckConfig,
+    positioning: Positioning | None = None,
+    allocation: AllocationFolder | None = None,
+) -> CheckRun:
+    """Check ``positioning`` against ``allocation`` (``artifacts`` objects; read from the
+    config's folders when not given)."""
+    pos = positioning if positioning is not None else load_positioning(cfg.positioning)
+    alloc = allocation if allocation is not None else read_allocation(cfg.allocation)
+    env, p = _allocation_envelopes(alloc, pos)
     e = float(env["error_fraction"]) if cfg.move_error_fraction is None else cfg.move_error_fraction
     clearance = float(env["clearance_at_equal_height_mm"])
     parts = SpineParts.from_shape(pos.report["spine_geometry"])

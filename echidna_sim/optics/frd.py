@@ -1,4 +1,4 @@
-"""Geometric focal ratio degradation of a tilted fibre (paper section 6; DESIGN.md "Optics").
+"""Geometric focal ratio degradation of a tilted fibre (paper section 6; docs/model.md, "Optics").
 
 The beam.  The telescope pupil is uniformly illuminated, with a central obstruction of linear
 ratio ``obstruction``, and focused aplanatically (sine condition), so the ray directions are

@@ -61,10 +61,10 @@ def _classes(alloc: AllocationFolder, targetid: np.ndarray) -> np.ndarray:
     return cls[order][np.searchsorted(ids[order], targetid)]
 
 
-def _positioned(folder: str, alloc: AllocationFolder, alloc_pass, alloc_spine, alloc_tid,
+def _positioned(pos, alloc: AllocationFolder, alloc_pass, alloc_spine, alloc_tid,
                 length_mm: float):  # fmt: skip
-    """Final tips of a positioning folder matched to allocation rows: (mask, arm, offset, pass)."""
-    pos = read_positioning(folder)
+    """Final tips of a positioning matched to allocation rows: (mask, arm, offset, pass)."""
+    folder = pos.folder if pos.folder is not None else "(positioning in memory)"
     p = match_positioning(alloc, pos)
     where = f"{folder}/positioning.json"
     spines = pos.report["spines"]
@@ -117,12 +117,17 @@ def tilt_geometry(positioner: dict, where) -> tuple[float, float]:
     return length_mm, patrol_mm
 
 
-def run_losses(cfg: LossesConfig) -> dict:
-    """Compute everything; returns {'table': astropy Table, 'report': dict}."""
+def run_losses(cfg: LossesConfig, allocation=None, positioning=None) -> dict:
+    """Compute everything; returns {'table': astropy Table, 'report': dict}.  ``allocation``
+    and ``positioning`` are ``artifacts`` objects (read from the config's folders when not
+    given; a positioning is used when one is given either way)."""
     from astropy.table import Table
 
     folder = Path(cfg.allocation)
-    allocation = read_allocation(folder)
+    if allocation is None:
+        allocation = read_allocation(folder)
+    if positioning is None and cfg.positioning is not None:
+        positioning = read_positioning(cfg.positioning)
     summary, alloc = allocation.summary, allocation.allocation
     length_mm, patrol_mm = _geometry(folder, summary["positioner"])
     preset, design, notice = optics_for_allocation(summary, f"{folder}/summary.json", cfg.optics)
@@ -144,9 +149,9 @@ def run_losses(cfg: LossesConfig) -> dict:
     offset = np.zeros(tilt.size)
     source = np.full(tilt.size, "allocation", dtype="<U11")
     pos_pass = None
-    if cfg.positioning is not None:
+    if positioning is not None:
         mask, arms, off, pos_pass = _positioned(
-            cfg.positioning, allocation, ppass, spine, tid, length_mm
+            positioning, allocation, ppass, spine, tid, length_mm
         )
         norm = np.linalg.norm(arms[mask], axis=1)
         theta[mask] = np.arccos(np.clip(arms[mask, 2] / norm, -1.0, 1.0))

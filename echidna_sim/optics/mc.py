@@ -1,4 +1,4 @@
-"""Monte Carlo rays: the independent check of ``frd`` and ``aperture`` (issue 5: within 0.5%).
+"""Monte Carlo rays: the independent check of ``frd`` and ``aperture`` (they agree within 0.5%).
 
 Nothing here shares code with the quadratures.  FRD: rays drawn uniformly over the pupil annulus
 (sine condition) are 3-D unit vectors about the chief ray, rotated explicitly into the frame of the

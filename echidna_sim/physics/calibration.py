@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from echidna_sim.physics.nonideal import nominal_axis_angles
+
 __all__ = ["StepCalibration", "direction_pairs", "design_step_matrix"]
 
 
 def design_step_matrix(step_um: float, axes: int, n: int) -> np.ndarray:
     """[n, 2, D] design step vectors: ``step_um`` along each nominal axis, + and - directions
     (direction j drives axis j // 2, + for even j); the calibration's starting point."""
-    from echidna_sim.physics.nonideal import nominal_axis_angles
 
     cols = []
     for a in nominal_axis_angles(axes):

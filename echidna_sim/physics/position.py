@@ -16,9 +16,14 @@ from pathlib import Path
 import numpy as np
 
 from allocator import InputError
-from allocator.outputs import atomic_dir, package_versions
+from allocator.outputs import package_versions
 from allocator.params import DEFAULT_SEED, ParameterError, check_fields, param
-from echidna_sim.artifacts import read_allocation
+from echidna_sim.artifacts import (
+    AllocationFolder,
+    check_positioning,
+    read_allocation,
+    save_positioning,
+)
 from echidna_sim.design import spine_for_allocation
 from echidna_sim.physics.golf import GolfResult, GolfSettings, run_golf
 from echidna_sim.physics.nonideal import FAULTS, sample_spine_params
@@ -30,6 +35,7 @@ __all__ = [
     "load_pass",
     "run_position",
     "write_position",
+    "positioning_of",
 ]
 
 BACKENDS = ("mujoco", "fast")
@@ -75,9 +81,10 @@ class PassSelection:
     summary: dict  # the allocation's summary.json
 
 
-def load_pass(cfg: PositionConfig) -> PassSelection:
-    """Read the allocation folder and select the pass and the spines."""
-    folder = read_allocation(cfg.allocation)
+def load_pass(cfg: PositionConfig, allocation: AllocationFolder | None = None) -> PassSelection:
+    """Select the pass and the spines of ``allocation`` (read from ``cfg.allocation`` when not
+    given)."""
+    folder = allocation if allocation is not None else read_allocation(cfg.allocation)
     homes, alloc, positioner = folder.homes, folder.allocation, folder.summary["positioner"]
     passes = sorted(set(int(p) for p in homes["PASS"]))
     if cfg.pass_number not in passes:
@@ -137,11 +144,16 @@ class PositionRun:
 
 
 def run_position(
-    cfg: PositionConfig, progress: bool = False, fast_options: dict | None = None
+    cfg: PositionConfig,
+    progress: bool = False,
+    fast_options: dict | None = None,
+    allocation: AllocationFolder | None = None,
 ) -> PositionRun:
-    """``fast_options`` (studies): ``spread_scale`` for the fast model, ``axes`` for the drive."""
+    """Position one pass of ``allocation`` (an ``artifacts`` object; read from
+    ``cfg.allocation`` when not given).  ``fast_options`` (studies): ``spread_scale`` for the
+    fast model, ``axes`` for the drive."""
     t0 = time.perf_counter()
-    sel = load_pass(cfg)
+    sel = load_pass(cfg, allocation)
     preset, design, notice = spine_for_allocation(
         sel.summary, f"{cfg.allocation}/summary.json", cfg.spine_preset
     )
@@ -315,7 +327,10 @@ def _mujoco_version() -> dict:
         return {"mujoco": "not installed"}
 
 
-def write_position(run: PositionRun, out: str | Path) -> None:
+def positioning_of(run: PositionRun):
+    """The positioning of ``run`` in memory, as ``read_positioning`` would give it after
+    ``write_position``: the same arrays and report, the same checks."""
+
     r, sel = run.result, run.selection
     n = len(sel.spine)
     z = np.zeros((n, 1))
@@ -324,23 +339,27 @@ def write_position(run: PositionRun, out: str | Path) -> None:
         length = run.preset.geometry.spine_length_mm
         t = np.zeros(1)
         tip = np.hstack([sel.pivot_xy_mm, np.full((n, 1), length)])[None]
-    with atomic_dir(out) as tmp:
-        np.savez_compressed(
-            tmp / "trajectories.npz",
-            t=t,
-            tip_xyz_mm=tip,
-            pivot_xyz_mm=np.hstack([sel.pivot_xy_mm, z]),
-            spine=sel.spine,
-            target_xy_mm=sel.target_xy_mm,
-            role=sel.role,
-            requested_xy_mm=r.requested_xy_mm + sel.pivot_xy_mm[None],
-            measured_xy_mm=r.measured_xy_mm + sel.pivot_xy_mm[None],
-            true_xy_mm=r.true_xy_mm + sel.pivot_xy_mm[None],
-            iteration_end_s=r.iteration_end_s,
-            cycles=r.cycles,
-        )
-        text = json.dumps(positioning_dict(run), indent=2, allow_nan=False, default=_json)
-        (tmp / "positioning.json").write_text(text + "\n")
+    arrays = {
+        "t": t,
+        "tip_xyz_mm": tip,
+        "pivot_xyz_mm": np.hstack([sel.pivot_xy_mm, z]),
+        "spine": sel.spine,
+        "target_xy_mm": sel.target_xy_mm,
+        "role": sel.role,
+        "requested_xy_mm": r.requested_xy_mm + sel.pivot_xy_mm[None],
+        "measured_xy_mm": r.measured_xy_mm + sel.pivot_xy_mm[None],
+        "true_xy_mm": r.true_xy_mm + sel.pivot_xy_mm[None],
+        "iteration_end_s": r.iteration_end_s,
+        "cycles": r.cycles,
+    }
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    report = json.loads(json.dumps(positioning_dict(run), allow_nan=False, default=_json))
+    return check_positioning(report, arrays, None)
+
+
+def write_position(run: PositionRun, out: str | Path) -> None:
+
+    save_positioning(positioning_of(run), out)
 
 
 def _json(value):

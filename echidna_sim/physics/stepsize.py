@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from allocator.params import ParameterError
+from echidna_sim.physics.calibration import design_step_matrix
 from echidna_sim.physics.coulomb import reference_steps_um
 from echidna_sim.physics.field import FieldSim
 from echidna_sim.physics.nonideal import ideal_spine_params
@@ -181,6 +182,5 @@ _NOMINAL_CACHE: dict[str, float] = {}
 
 def nominal_step_matrix(preset: SpinePreset, n: int) -> np.ndarray:
     """[n, 2, D] design step vectors per drive direction, the calibration's starting point."""
-    from echidna_sim.physics.calibration import design_step_matrix
 
     return design_step_matrix(nominal_step_um(preset), preset.drive.axes, n)

@@ -6,7 +6,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from allocator import AllocationConfig, AnnealSettings, MeritModel
+from allocator.catalog import read_catalog
 from allocator.errors import InputError
+from allocator.pipeline import MOCK_CATALOGS, estimate_resources, resolve_positioner
+from echidna_sim.design import (
+    load_design,
+    load_optics_preset,
+    load_spine_preset,
+    optics_of,
+    spine_of,
+)
 
 __all__ = ["RunPlan", "preflight", "planned_stages", "allocation_config"]
 
@@ -37,7 +47,6 @@ def _configured(cfg: dict) -> list[str]:
 
 def _design_gaps(cfg: dict) -> dict[str, str]:
     """The configured stages this design cannot run, with the reason (one line each)."""
-    from allocator.pipeline import resolve_positioner
 
     pos = resolve_positioner(allocation_config(cfg))
     gaps: dict[str, str] = {}
@@ -47,13 +56,6 @@ def _design_gaps(cfg: dict) -> dict[str, str]:
                                  "check-field")}  # fmt: skip
         gaps["losses"] = f"design {pos.name!r} is {pos.kind}: no tilt losses"
         return gaps
-    from echidna_sim.design import (
-        load_design,
-        load_optics_preset,
-        load_spine_preset,
-        optics_of,
-        spine_of,
-    )
 
     design = load_design(cfg["positioner"]["geometry"])
     spine = cfg["position"]["spine"]
@@ -99,8 +101,6 @@ def preflight(cfg: dict) -> RunPlan:
     content (read and checked), the stages the design supports, the allocation's memory
     estimate (checked against the limit by ``run_pipeline`` when the allocation is to be built:
     resuming a finished allocation needs no memory)."""
-    from allocator.catalog import read_catalog
-    from allocator.pipeline import MOCK_CATALOGS, estimate_resources, resolve_positioner
 
     acfg = allocation_config(cfg)
     n_targets = None
@@ -121,7 +121,6 @@ def preflight(cfg: dict) -> RunPlan:
 
 
 def allocation_config(cfg: dict):
-    from allocator import AllocationConfig, AnnealSettings, MeritModel
 
     pos, a = cfg["positioner"], cfg["allocate"]
     return AllocationConfig(

@@ -13,6 +13,8 @@ from pathlib import Path
 
 from allocator.outputs import atomic_dir, package_versions
 from echidna_sim.pipeline import report_figures as figs
+from echidna_sim.pipeline.plan import planned_stages
+from echidna_sim.pipeline.verdict import format_verdict, read_run_artifacts, verdict
 
 __all__ = ["write_report", "build_report"]
 
@@ -171,8 +173,6 @@ def build_report(out: Path, cfg: dict, config_text: str, found: dict | None = No
                  names: list | None = None) -> str:  # fmt: skip
     """The report's HTML, from the stages' verified artifacts (``found``, read through
     ``artifacts`` when not given) of the stages ``names`` that ran."""
-    from echidna_sim.pipeline.plan import planned_stages
-    from echidna_sim.pipeline.verdict import format_verdict, read_run_artifacts, verdict
 
     out = Path(out)
     planned = list(names) if names is not None else planned_stages(cfg)

@@ -8,6 +8,9 @@ import io
 
 import numpy as np
 
+from allocator.envelopes import candidate_regions
+from echidna_sim.optics.tilt_stats import cubic_pdf
+
 __all__ = [
     "target_maps",
     "golf_trajectories",
@@ -123,7 +126,6 @@ def _hull(discs: np.ndarray, n: int = 48) -> np.ndarray:
 def envelope_cones(allocation, pass_number: int, pitches: float = 3.0) -> bytes:
     """The allocator's move envelopes near the field centre, as the paper's Figure 3: the first
     (red) and second (green) parts of each move's uncertainty; same colours may not overlap."""
-    from allocator.envelopes import candidate_regions
 
     summary = allocation.summary
     e = float(summary["positioner"]["move_error_fraction"])
@@ -190,7 +192,6 @@ def confusion_matrix(checks: dict[str, dict]) -> bytes:
 def tilt_histogram(losses) -> bytes:
     """Tilts over the patrol radius with the paper's cubic 4t(1 - t^2) and the fitted
     2(k + 1) t (1 - t^2)^k."""
-    from echidna_sim.optics.tilt_stats import cubic_pdf
 
     t = np.asarray(losses.table["TILT"], float)
     fit = losses.report["summary"]["overall"]["cubic_fit"]

@@ -18,10 +18,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from allocator import run_allocation
 from allocator.errors import InputError
+from allocator.outputs import write_allocation
 from allocator.params import ParameterError
+from allocator.resources import check_memory
 from echidna_sim import artifacts
 from echidna_sim.pipeline.plan import RunPlan, allocation_config, preflight
+from echidna_sim.pipeline.run_folder import RunFolder
 from echidna_sim.pipeline.stages import (
     STAGES,
     StageRunner,
@@ -37,9 +41,6 @@ __all__ = ["STAGES", "run_pipeline"]
 
 def _write_allocation(cfg: dict, progress: bool, max_memory_gb):
     def write(folder: Path) -> None:
-        from allocator import run_allocation
-        from allocator.outputs import write_allocation
-
         run = run_allocation(allocation_config(cfg), progress=progress,
                              max_memory_gb=max_memory_gb)  # fmt: skip
         write_allocation(run, folder)
@@ -47,7 +48,9 @@ def _write_allocation(cfg: dict, progress: bool, max_memory_gb):
     return write
 
 
-def _write_position(cfg: dict, allocation: Path, backend: str, progress: bool):
+def _write_position(cfg: dict, allocation, backend: str, progress: bool):
+    """The position stage's writer; ``allocation`` is the allocation stage's record."""
+
     def write(folder: Path) -> None:
         from echidna_sim.physics.golf import GolfSettings
         from echidna_sim.physics.position import PositionConfig, run_position, write_position
@@ -63,7 +66,7 @@ def _write_position(cfg: dict, allocation: Path, backend: str, progress: bool):
             golf_moves=p["golf_moves"],
         )
         pc = PositionConfig(
-            allocation=str(allocation),
+            allocation=str(allocation.folder),
             pass_number=p["pass"],
             seed=p["seed"],
             backend=backend,
@@ -72,28 +75,34 @@ def _write_position(cfg: dict, allocation: Path, backend: str, progress: bool):
             golf=golf,
         )
         options = {"spread_scale": p["spread_scale"]} if backend == "fast" else None
-        write_position(run_position(pc, progress=progress, fast_options=options), folder)
+        run = run_position(pc, progress, options, allocation=allocation.artifact)
+        write_position(run, folder)
 
     return write
 
 
-def _write_check(cfg: dict, allocation: Path, positioning: Path):
+def _write_check(cfg: dict, allocation, positioning):
+    """The check stage's writer; ``allocation``, ``positioning``: the stages' records (their
+    artifacts are checked, their folders recorded)."""
+
     def write(folder: Path) -> None:
         from echidna_sim.collide.check import CheckConfig, run_check, write_check
 
         c = cfg["check"]
         cc = CheckConfig(
-            positioning=str(positioning),
-            allocation=str(allocation),
+            positioning=str(positioning.folder),
+            allocation=str(allocation.folder),
             path_slack_um=c["path_slack_um"],
             resolution_um=c["resolution_um"],
         )
-        write_check(run_check(cc), folder)
+        write_check(run_check(cc, positioning.artifact, allocation.artifact), folder)
 
     return write
 
 
-def _write_losses(cfg: dict, allocation: Path, positioning: Path):
+def _write_losses(cfg: dict, allocation, positioning):
+    """The losses stage's writer; ``allocation``, ``positioning``: the stages' records."""
+
     def write(folder: Path) -> None:
         from echidna_sim.optics.losses import LossesConfig, run_losses, write_losses
 
@@ -101,12 +110,14 @@ def _write_losses(cfg: dict, allocation: Path, positioning: Path):
         write_losses(
             run_losses(
                 LossesConfig(
-                    allocation=str(allocation),
+                    allocation=str(allocation.folder),
                     optics=lc["optics"],
-                    positioning=str(positioning),
+                    positioning=str(positioning.folder),
                     focus=lc["focus"],
                     noise=lc["noise"],
-                )
+                ),
+                allocation.artifact,
+                positioning.artifact,
             ),
             folder,
         )
@@ -154,7 +165,6 @@ def run_pipeline(
     ``plan`` is ``preflight``'s (made when none is given), before ``out`` is touched; then the
     folder is owned through ``run_folder.RunFolder`` (locked, judged, and removed on a failure
     only when this run made it and no stage finished)."""
-    from echidna_sim.pipeline.run_folder import RunFolder
 
     plan = plan or preflight(cfg)
     with RunFolder(out) as folder:
@@ -163,8 +173,6 @@ def run_pipeline(
 
 def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, log, max_memory_gb):
     from tqdm import tqdm
-
-    from allocator.resources import check_memory
 
     limit = max_memory_gb if max_memory_gb is not None else cfg["allocate"].get("max_memory_gb")
     names = [n for n in plan.stages if report or n != "report"]
@@ -215,7 +223,7 @@ def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, lo
                     name,
                     _position_parameters(cfg, backend),
                     {"allocation": a.outputs_digest},
-                    _write_position(cfg, a.folder, backend, progress),
+                    _write_position(cfg, a, backend, progress),
                     lambda f: _read_matched_positioning(f, a.artifact),
                 )
         for pname, cname in (("position-patch", "check-patch"), ("position-field", "check-field")):
@@ -225,7 +233,7 @@ def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, lo
                     cname,
                     cfg["check"],
                     {"allocation": a.outputs_digest, "positioning": pos.outputs_digest},
-                    _write_check(cfg, a.folder, pos.folder),
+                    _write_check(cfg, a, pos),
                     lambda f, pos=pos: artifacts.read_check(f, pos.artifact),
                 )
         if "losses" in names:
@@ -235,7 +243,7 @@ def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, lo
                 cfg["losses"],
                 {"allocation": a.outputs_digest, "positioning": tips.outputs_digest}
                 | _files({"optics": cfg["losses"]["optics"]}),
-                _write_losses(cfg, a.folder, tips.folder),
+                _write_losses(cfg, a, tips),
                 lambda f: artifacts.read_losses(f, a.artifact),
             )
         if report:

@@ -26,12 +26,13 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from allocator import AllocationConfig, AnnealSettings, MeritModel
+from allocator import AllocationConfig, AnnealSettings, MeritModel, load_positioner
 from allocator.errors import InputError
 from allocator.params import ParameterError, check_fields, check_value, describe, fields_of, param
 from allocator.pipeline import MOCK_CATALOGS
 from allocator.resources import MemoryLimit
 from echidna_sim.collide.check import CheckConfig
+from echidna_sim.design import load_optics_preset, load_spine_preset
 from echidna_sim.optics.losses import LossesConfig
 from echidna_sim.physics.golf import GolfSettings
 from echidna_sim.physics.position import PositionConfig
@@ -193,8 +194,6 @@ def validate_run_config(raw: dict, where: str = "config", base_dir: Path | None 
         if not path.is_file():
             raise InputError(f"{where}: [catalog] source {source!r}: no such catalogue file")
         cfg["catalog"]["source"] = str(path.resolve())
-    from allocator import load_positioner
-    from echidna_sim.design import load_optics_preset, load_spine_preset
 
     geometry = cfg["positioner"]["geometry"]
     if geometry.endswith(".toml") and not Path(geometry).is_absolute() and base_dir is not None:

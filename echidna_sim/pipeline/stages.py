@@ -34,6 +34,7 @@ from pathlib import Path
 
 from allocator.errors import InputError
 from allocator.outputs import remove_path
+from echidna_sim.data import designs_dir, models_dir
 from echidna_sim.errors import SimulationError
 
 __all__ = [
@@ -72,8 +73,6 @@ def _version() -> str:
     except metadata.PackageNotFoundError:  # running from a source tree
         version = "source"
     from importlib import resources
-
-    from echidna_sim.data import designs_dir, models_dir
 
     h = hashlib.sha256()
     trees = [("allocator", Path(str(resources.files("allocator"))), "*.py"),

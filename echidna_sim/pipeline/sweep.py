@@ -34,6 +34,8 @@ from pathlib import Path
 
 from allocator.errors import InputError
 from allocator.params import ParameterError
+from echidna_sim.artifacts import read_allocation
+from echidna_sim.pipeline.run import run_pipeline
 from echidna_sim.pipeline.run_config import (
     DEFAULTS,
     canonical_key,
@@ -137,8 +139,6 @@ def load_study(path: str | Path) -> dict:
 
 def run_point(cfg: dict, folder: str, report: bool) -> dict:
     """One point (on a worker): the resumable pipeline, then its row of results."""
-    from echidna_sim.artifacts import read_allocation
-    from echidna_sim.pipeline.run import run_pipeline
 
     t0 = time.perf_counter()
     v = run_pipeline(cfg, folder, progress=False, report=report, log=None)
