@@ -126,3 +126,16 @@ def test_a_folder_from_before_designs_is_matched_as_then_with_a_notice(tmp_path,
 
 def test_the_design_files_are_the_shipped_ones():
     assert sorted(p.stem for p in Path(designs_dir()).glob("*.toml")) == preset_names()
+
+
+def test_every_spine_fits_its_lattice_at_rest():
+    """Neighbouring spines at rest must not overlap: the widest part (ball, counterweight or
+    tube) of each design's spine is narrower than its pitch.  (despec-mohawk on the DESI spine,
+    8 mm ball on a 6 mm pitch, did not.)"""
+    for name in design_names():
+        spine = load_design(name).spine
+        if spine is None:
+            continue
+        g = spine.geometry
+        widest = 2 * max(g.ball_radius_mm, g.counterweight_radius_mm, g.tube_base_radius_mm)
+        assert widest < g.pitch_mm, (name, widest, g.pitch_mm)
