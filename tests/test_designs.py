@@ -63,7 +63,7 @@ def test_a_design_file_is_checked_key_by_key(tmp_path):
     for old, new, needle in (
         ("[spine]\n", "[spine]\npitch_mm = 10.4\n", "pitch_mm is the lattice's"),
         ("[lattice]\n", "[lattice]\ncolour = 3\n", "unknown key(s) in [lattice]: colour"),
-        ("ball_radius_mm = 4.0", "ball_radius_mm = -4.0", "ball_radius_mm must be a positive"),
+        ("ball_radius_mm = 4.0", "ball_radius_mm = -4.0", "ball_radius_mm must be > 0"),
         ("[optics.seeing]\n", "[optics.seeing]\nairmass = 1\n", "airmass"),
     ):
         path = tmp_path / "bad.toml"

@@ -156,7 +156,7 @@ def test_a_later_failure_keeps_finished_stages(base, tmp_path, capsys, monkeypat
     before = _snapshot(out / "allocation")
     import echidna_sim.collide.check as check
 
-    def broken(cfg):
+    def broken(cfg, *artifacts):
         raise check.InputError("no envelope constraints (simulated)")
 
     monkeypatch.setattr(check, "run_check", broken)
@@ -170,12 +170,12 @@ def test_a_later_failure_keeps_finished_stages(base, tmp_path, capsys, monkeypat
 def test_a_new_folder_whose_first_stage_fails_is_removed(tmp_path, capsys, monkeypatch):
     config = tmp_path / "base.toml"
     config.write_text(TINY)
-    import allocator
+    import echidna_sim.pipeline.run as run
 
     def broken(*a, **k):
-        raise allocator.InputError("allocation failed (simulated)")
+        raise InputError("allocation failed (simulated)")
 
-    monkeypatch.setattr(allocator, "run_allocation", broken)
+    monkeypatch.setattr(run, "run_allocation", broken)
     out = tmp_path / "new"
     rc, _, err = _cli(["run", config, "--out", out, "--no-progress"], capsys)
     assert rc == 2 and "simulated" in _one_error_line(err)

@@ -115,7 +115,7 @@ def test_ctrl_c_keeps_finished_stages(tmp_path, monkeypatch, capsys):
     out = tmp_path / "out"
     import echidna_sim.collide.check as check
 
-    def interrupted(cfg):
+    def interrupted(cfg, *artifacts):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(check, "run_check", interrupted)

@@ -21,17 +21,25 @@ def _number(name: str, value, positive: bool = True, allow_zero: bool = False) -
     return float(value)
 
 
+_OVERRIDES = {  # section of the spine preset -> the parameters stepsize may override
+    "contact": ("friction", "preload_n", "timestep_s"),
+    "drive": ("amplitude_um", "ramp_ms", "return_ms", "rate_hz"),
+    "nonideal": ("zenith_deg",),
+}
+
+
+def _override_classes():
+    from echidna_sim.physics.spine_model import ContactParams, DriveParams, NonIdealParams
+
+    return {"contact": ContactParams, "drive": DriveParams, "nonideal": NonIdealParams}
+
+
 def add_stepsize_parser(sub) -> None:
     s = sub.add_parser("stepsize", help="measure one spine's stick-slip step in MuJoCo")
-    s.add_argument("--spine", required=True, help="spine preset (aesop, fmos) or TOML file")
-    s.add_argument("--friction", type=float, help="ball-seat friction coefficient")
-    s.add_argument("--preload", type=float, help="magnet preload, N")
-    s.add_argument("--amplitude-um", type=float, help="seat travel per ramp, um")
-    s.add_argument("--ramp-ms", type=float, help="slow ramp time, ms")
-    s.add_argument("--return-ms", type=float, help="fast return time, ms")
-    s.add_argument("--rate-hz", type=float, help="repetition rate, Hz")
-    s.add_argument("--timestep-s", type=float, help="MuJoCo time step, s")
-    s.add_argument("--zenith-deg", type=float, help="zenith distance of the focal plane, deg")
+    s.add_argument("--spine", required=True, help="spine preset (aesop, fmos), design or TOML file")
+    for section, cls in _override_classes().items():
+        names = _OVERRIDES[section]
+        add_options(s, cls, names, defaults=dict.fromkeys(names))  # None: the spine's own
     s.add_argument("--axis", choices=("x", "y"), default="x", help="driven axis (default x)")
     s.add_argument("--reverse", action="store_true", help="play the waveform backwards")
     s.add_argument("--cycles", type=int, default=20, help="sawtooth cycles (default 20)")
@@ -44,20 +52,11 @@ def stepsize_preset(args):
     from echidna_sim.design import load_spine_preset
 
     preset = load_spine_preset(args.spine)
-    contact, drive, env = {}, {}, {}
-    if args.friction is not None:
-        contact["friction"] = _number("friction", args.friction, allow_zero=True)
-    if args.preload is not None:
-        contact["preload_n"] = _number("preload", args.preload)
-    if args.timestep_s is not None:
-        contact["timestep_s"] = _number("timestep-s", args.timestep_s)
-    for key, name in (("amplitude_um", "amplitude-um"), ("ramp_ms", "ramp-ms"),
-                      ("return_ms", "return-ms"), ("rate_hz", "rate-hz")):  # fmt: skip
-        value = getattr(args, key)
-        if value is not None:
-            drive[key] = _number(name, value)
-    if args.zenith_deg is not None:
-        env["zenith_deg"] = _number("zenith-deg", args.zenith_deg, allow_zero=True)
+    given = {}
+    for section, cls in _override_classes().items():
+        names = [n for n in _OVERRIDES[section] if getattr(args, n) is not None]
+        given[section] = options_from(cls, args, names)
+    drive = given["drive"]
     if ("ramp_ms" in drive or "return_ms" in drive) and "rate_hz" not in drive:
         ramp = drive.get("ramp_ms", preset.drive.ramp_ms)
         ret = drive.get("return_ms", preset.drive.return_ms)
@@ -69,7 +68,7 @@ def stepsize_preset(args):
             f"ramp ({drive.get('ramp_ms', preset.drive.ramp_ms)} ms); a sawtooth cannot return "
             "more slowly than it ramps"
         )
-    for section, values in (("contact", contact), ("drive", drive), ("nonideal", env)):
+    for section, values in given.items():
         if values:
             preset = preset.replace(section, **values)
     return preset

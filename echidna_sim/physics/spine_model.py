@@ -9,10 +9,10 @@ design.  Inside this module lengths are mm and masses g (as in the TOML); the Mu
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field
 
 from allocator import InputError
+from allocator.params import ParameterError, check_fields, param
 from echidna_sim.data import models_dir
 
 __all__ = [
@@ -36,41 +36,43 @@ N_TUBE_SECTIONS = 4  # spine.xml's tube_1..tube_4
 CONTACT_DAMPRATIO = 5.0
 
 
-def _positive(where: str, obj, keys) -> None:
-    for key in keys:
-        value = getattr(obj, key)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise InputError(f"{where}: {key} must be a positive number, got {value!r}")
+def _checked(obj, where: str) -> None:
+    """Check every parameter field of ``obj``; a bad value names the parameter and ``where``."""
+    try:
+        check_fields(obj)
+    except ParameterError as exc:
+        raise ParameterError(exc.name, exc.problem, text=f"{where}: {exc.text}") from None
 
 
-def _non_negative(where: str, obj, keys) -> None:
-    for key in keys:
-        value = getattr(obj, key)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-            raise InputError(f"{where}: {key} must be a non-negative number, got {value!r}")
+def _mm(default, help, **kw):
+    return param(default, help, unit="mm", gt=0, **kw)
+
+
+def _g(default, help):
+    return param(default, help, unit="g", gt=0)
 
 
 @dataclass(frozen=True)
 class SpineGeometry:
     """Lengths in mm, masses in g; the spine frame has the pivot at 0 and the tip at +z."""
 
-    spine_length_mm: float = 250.0
-    pitch_mm: float = 9.542
-    patrol_radius_mm: float = 11.5
-    ball_radius_mm: float = 4.0
-    tube_base_radius_mm: float = 1.5
-    tube_tip_radius_mm: float = 0.45
-    tube_mass_g: float = 0.73
-    ferrule_radius_mm: float = 0.45
-    ferrule_length_mm: float = 10.0
-    ferrule_mass_g: float = 0.1
-    counterweight_mass_g: float = 5.0
-    counterweight_radius_mm: float = 3.0
-    counterweight_length_mm: float = 21.0
-    counterweight_offset_mm: float = 25.0
+    spine_length_mm: float = _mm(250.0, "pivot to tip")
+    pitch_mm: float = _mm(9.542, "lattice pitch (the design's [lattice])")
+    patrol_radius_mm: float = _mm(11.5, "reach of a tip from its home (the design's [lattice])")
+    ball_radius_mm: float = _mm(4.0, "pivot ball")
+    tube_base_radius_mm: float = _mm(1.5, "carbon tube at the ball")
+    tube_tip_radius_mm: float = _mm(0.45, "carbon tube at the ferrule")
+    tube_mass_g: float = _g(0.73, "carbon tube")
+    ferrule_radius_mm: float = _mm(0.45, "tip ferrule")
+    ferrule_length_mm: float = _mm(10.0, "tip ferrule")
+    ferrule_mass_g: float = _g(0.1, "ferrule with fibre and glue")
+    counterweight_mass_g: float = _g(5.0, "counterweight below the ball")
+    counterweight_radius_mm: float = _mm(3.0, "counterweight")
+    counterweight_length_mm: float = _mm(21.0, "counterweight")
+    counterweight_offset_mm: float = _mm(25.0, "centre of the counterweight below the pivot")
 
     def validate(self, where: str) -> None:
-        _positive(where, self, [k for k in self.__dataclass_fields__])
+        _checked(self, where)
         if self.tube_tip_radius_mm > self.tube_base_radius_mm:
             raise InputError(f"{where}: tube_tip_radius_mm must not exceed tube_base_radius_mm")
         if self.ferrule_length_mm + self.ball_radius_mm >= self.spine_length_mm:
@@ -88,14 +90,13 @@ class SpineGeometry:
 
 @dataclass(frozen=True)
 class ContactParams:
-    friction: float = 0.25
-    preload_n: float = 0.5
-    torsional_friction_mm: float = 0.7
-    timestep_s: float = 1e-5
+    friction: float = param(0.25, "ball-seat friction coefficient", ge=0)
+    preload_n: float = param(0.5, "magnet preload", unit="N", gt=0, flag="--preload")
+    torsional_friction_mm: float = param(0.7, "torsional friction length", unit="mm", ge=0)
+    timestep_s: float = param(1e-5, "MuJoCo time step", unit="s", gt=0)
 
     def validate(self, where: str) -> None:
-        _non_negative(where, self, ["friction", "torsional_friction_mm"])
-        _positive(where, self, ["preload_n", "timestep_s"])
+        _checked(self, where)
         if self.timestep_s > 1e-4:
             raise InputError(f"{where}: timestep_s above 1e-4 s cannot resolve the fast return")
 
@@ -104,16 +105,14 @@ class ContactParams:
 class DriveParams:
     """Sawtooth drive: the seat ramps slowly by ``amplitude_um`` and returns fast."""
 
-    axes: int = 2
-    amplitude_um: float = 0.1
-    ramp_ms: float = 2.0
-    return_ms: float = 0.05
-    rate_hz: float = 400.0
+    axes: int = param(2, "piezo axes: 2 orthogonal, or 3 at 120 deg", ge=2, le=3)
+    amplitude_um: float = param(0.1, "seat travel per ramp", unit="um", gt=0)
+    ramp_ms: float = param(2.0, "slow ramp time", unit="ms", gt=0)
+    return_ms: float = param(0.05, "fast return time", unit="ms", gt=0)
+    rate_hz: float = param(400.0, "repetition rate", unit="Hz", gt=0)
 
     def validate(self, where: str) -> None:
-        if self.axes not in (2, 3):
-            raise InputError(f"{where}: axes must be 2 (orthogonal) or 3 (at 120 deg)")
-        _positive(where, self, ["amplitude_um", "ramp_ms", "return_ms", "rate_hz"])
+        _checked(self, where)
         if self.return_ms > self.ramp_ms:
             raise InputError(
                 f"{where}: return_ms ({self.return_ms}) is slower than ramp_ms ({self.ramp_ms}); "
@@ -134,26 +133,25 @@ class DriveParams:
         return max(0.0, 1e3 * self.period_s - self.ramp_ms - self.return_ms)
 
 
+def _spread(default, help):
+    return param(default, help, ge=0, lt=0.5)
+
+
 @dataclass(frozen=True)
 class NonIdealParams:
     """Spreads between spines and environment; every draw is seeded (see ``nonideal.py``)."""
 
-    friction_sigma: float = 0.10
-    preload_sigma: float = 0.10
-    gain_sigma: float = 0.05
-    asymmetry_sigma: float = 0.05
-    axis_angle_sigma_deg: float = 1.0
-    dead_zone_um: float = 0.01
-    position_gain_sigma: float = 0.05
-    zenith_deg: float = 0.0
+    friction_sigma: float = _spread(0.10, "fractional spread of friction between spines")
+    preload_sigma: float = _spread(0.10, "fractional spread of the magnet preload")
+    gain_sigma: float = _spread(0.05, "fractional spread of piezo gain per axis")
+    asymmetry_sigma: float = _spread(0.05, "spread of the (+ minus -) / mean gain per axis")
+    axis_angle_sigma_deg: float = param(1.0, "each axis's direction error", unit="deg", ge=0)
+    dead_zone_um: float = param(0.01, "amplitude the piezo swallows", unit="um", ge=0)
+    position_gain_sigma: float = param(0.05, "gain change per patrol radius of tip offset", ge=0)
+    zenith_deg: float = param(0.0, "zenith distance of the focal plane", unit="deg", ge=0, le=90)
 
     def validate(self, where: str) -> None:
-        _non_negative(where, self, [k for k in self.__dataclass_fields__])
-        for key in ("friction_sigma", "preload_sigma", "gain_sigma", "asymmetry_sigma"):
-            if getattr(self, key) >= 0.5:
-                raise InputError(f"{where}: {key} must be below 0.5")
-        if self.zenith_deg > 90:
-            raise InputError(f"{where}: zenith_deg must lie in [0, 90]")
+        _checked(self, where)
 
 
 _SECTIONS = {

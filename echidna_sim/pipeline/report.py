@@ -194,6 +194,9 @@ def build_report(out: Path, cfg: dict, config_text: str, found: dict | None = No
         f"({c['candidates']} candidate fibre-target pairs over every pass) from "
         f"{_esc(cfg['catalog']['source'])}.</p>"
     )
+    if pos.get("digest"):
+        body.append(f"<p>Design {_esc(pos['name'])} ({_esc(pos.get('source', ''))}), SHA-256 "
+                    f"<code>{_esc(pos['digest'])}</code>.</p>")  # fmt: skip
     body += ["<h2>Yield by class, with bounds</h2>", _yield_section(summary)]
     body += ["<h2>Allocated and unallocated targets</h2>", _img(figs.target_maps(alloc), "maps")]
     for name in ("position-patch", "position-field"):

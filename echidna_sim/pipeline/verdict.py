@@ -35,6 +35,7 @@ def verdict(out: Path, cfg: dict, found: dict | None = None, names: list | None 
     y = s["yields"]["total"]
     v = {
         "geometry": cfg["positioner"]["geometry"],
+        "design": {k: s["positioner"].get(k) for k in ("name", "digest", "source")},
         "catalogue": cfg["catalog"]["source"],
         "target_yield_pct": y["target_yield_pct"],
         "upper_bound_pct": s["bounds"]["upper_bound_target_yield_pct"],
