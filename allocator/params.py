@@ -71,7 +71,10 @@ class ParameterError(InputError):
 
 
 def param(default, help: str, **meta):
-    """A dataclass field with its parameter metadata (``Meta``'s keys)."""
+    """A dataclass field with its parameter metadata (``Meta``'s keys); ``default=MISSING``
+    for a parameter that must always be given."""
+    if default is MISSING:
+        return field(metadata={"param": Meta(help=help, **meta)})
     kw = {"default_factory": default} if callable(default) else {"default": default}
     return field(metadata={"param": Meta(help=help, **meta)}, **kw)
 
@@ -101,7 +104,12 @@ def fields_of(cls) -> dict[str, Field]:
         kinds = [p for p in parts if p != "None"]
         if len(kinds) != 1 or kinds[0] not in _TYPES:
             raise TypeError(f"{cls.__name__}.{f.name}: parameter type {text!r} is not supported")
-        default = f.default if f.default is not MISSING else f.default_factory()
+        if f.default is not MISSING:
+            default = f.default
+        elif f.default_factory is not MISSING:
+            default = f.default_factory()
+        else:
+            default = None  # always given
         out[f.name] = Field(f.name, _TYPES[kinds[0]], "None" in parts, default, meta)
     return out
 

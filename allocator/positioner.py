@@ -15,11 +15,12 @@ import dataclasses
 import hashlib
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field
 from importlib import resources
 from pathlib import Path
 
 from .errors import InputError
+from .params import ParameterError, check_fields, param
 
 __all__ = ["Positioner", "SpineType", "load_positioner", "preset_names", "EXCLUSION_READINGS"]
 
@@ -32,14 +33,6 @@ TYPE_LAYOUTS = ("sublattice", "stripes", "random")
 # 'radius' reads it as the radius of each spine's keep-out disc (min separation 2 r). The choice
 # is measured against the paper's Tables (scripts/reproduce_poisson.py --readings).
 EXCLUSION_READINGS = ("separation", "radius")
-_POSITIVE_KEYS = (
-    "pitch_mm",
-    "patrol_radius_mm",
-    "exclusion_mm",
-    "plate_scale_mm_per_arcsec",
-    "spine_length_mm",
-    "field_deg",
-)
 
 
 @dataclass(frozen=True)
@@ -77,18 +70,23 @@ class Positioner:
     """
 
     name: str
-    kind: str
-    pitch_mm: float
-    patrol_radius_mm: float
-    exclusion_mm: float
-    plate_scale_mm_per_arcsec: float
-    spine_length_mm: float = 250.0
-    body_clearance_mm: float = 0.0
-    passes: int = 1
-    field_deg: float = 1.0
-    move_error_fraction: float = 0.25
-    dither: str = "r2"
-    type_layout: str = "sublattice"
+    kind: str = param(MISSING, "spine (tilting, 3-D envelopes) or thetaphi", choices=KINDS)
+    pitch_mm: float = param(MISSING, "lattice pitch", unit="mm", gt=0)
+    patrol_radius_mm: float = param(MISSING, "reach of a tip from its home", unit="mm", gt=0)
+    exclusion_mm: float = param(MISSING, "the paper's exclusion radius", unit="mm", gt=0)
+    plate_scale_mm_per_arcsec: float = param(MISSING, "focal-plane scale", unit="mm/arcsec",
+                                             gt=0)  # fmt: skip
+    spine_length_mm: float = param(250.0, "pivot to tip", unit="mm", gt=0)
+    body_clearance_mm: float = param(0.0, "extra clearance between spine bodies", unit="mm",
+                                     ge=0)  # fmt: skip
+    passes: int = param(1, "passes of a field (default of --passes)", ge=1, le=100)
+    field_deg: float = param(1.0, "side of the square field (default of --field-deg)",
+                             unit="deg", gt=0)  # fmt: skip
+    move_error_fraction: float = param(0.25, "the envelopes' maximum move error, a fraction of "
+                                       "the move", gt=0, lt=1)  # fmt: skip
+    dither: str = param("r2", "home dither between passes", choices=DITHERS)
+    type_layout: str = param("sublattice", "how spine types share the lattice",
+                             choices=TYPE_LAYOUTS)  # fmt: skip
     description: str = ""
     spine_types: tuple[SpineType, ...] = field(default=(SpineType("ALL", 1.0),))
     disabled: tuple[int, ...] = ()
@@ -97,14 +95,10 @@ class Positioner:
 
     def __post_init__(self):
         where = f"positioner {self.name!r}"
-        if self.kind not in KINDS:
-            raise InputError(f"{where}: kind must be one of {KINDS}, got {self.kind!r}")
-        for key in _POSITIVE_KEYS:
-            value = getattr(self, key)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise InputError(f"{where}: {key} must be a positive number, got {value!r}")
-        if not (math.isfinite(self.body_clearance_mm) and self.body_clearance_mm >= 0):
-            raise InputError(f"{where}: body_clearance_mm must be >= 0")
+        try:
+            check_fields(self)
+        except ParameterError as exc:
+            raise ParameterError(exc.name, exc.problem, text=f"{where}: {exc.text}") from None
         if self.exclusion_mm >= self.pitch_mm:
             raise InputError(
                 f"{where}: exclusion_mm ({self.exclusion_mm}) must be smaller than pitch_mm "
@@ -112,14 +106,6 @@ class Positioner:
             )
         if self.patrol_radius_mm >= self.spine_length_mm:
             raise InputError(f"{where}: patrol_radius_mm must be smaller than spine_length_mm")
-        if not (isinstance(self.passes, int) and 1 <= self.passes <= 100):
-            raise InputError(f"{where}: passes must be an integer from 1 to 100")
-        if not (0 < self.move_error_fraction < 1):
-            raise InputError(f"{where}: move_error_fraction must lie in (0, 1)")
-        if self.dither not in DITHERS:
-            raise InputError(f"{where}: dither must be one of {DITHERS}, got {self.dither!r}")
-        if self.type_layout not in TYPE_LAYOUTS:
-            raise InputError(f"{where}: type_layout must be one of {TYPE_LAYOUTS}")
         if not self.spine_types:
             raise InputError(f"{where}: at least one spine type is needed")
         names = [t.name for t in self.spine_types]
@@ -162,6 +148,11 @@ class Positioner:
 
 
 _KEYS = set(Positioner.__dataclass_fields__) - {"name", "digest", "source"}
+_REQUIRED = [  # the keys every design gives: the fields without a default
+    f.name
+    for f in dataclasses.fields(Positioner)
+    if f.default is MISSING and f.default_factory is MISSING and f.name != "name"
+]
 DESIGNS = "allocator.designs"  # the package holding the shipped design files
 # Where each positioner key lives in a design file.
 LATTICE_KEYS = ("pitch_mm", "patrol_radius_mm", "plate_scale_mm_per_arcsec", "field_deg",
@@ -227,17 +218,7 @@ def positioner_from_dict(raw: dict, name: str, source: str = "<dict>") -> Positi
     unknown = sorted(set(raw) - _KEYS)
     if unknown:
         raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
-    missing = [
-        k
-        for k in (
-            "kind",
-            "pitch_mm",
-            "patrol_radius_mm",
-            "exclusion_mm",
-            "plate_scale_mm_per_arcsec",
-        )
-        if k not in raw
-    ]
+    missing = [k for k in _REQUIRED if k not in raw]
     if missing:
         raise InputError(f"{source}: missing key(s) {', '.join(missing)}")
     kwargs = dict(raw)
@@ -263,13 +244,6 @@ def positioner_from_dict(raw: dict, name: str, source: str = "<dict>") -> Positi
             ):
                 raise InputError("disabled must be an array of spine indices")
             kwargs["disabled"] = tuple(kwargs["disabled"])
-        if "passes" in kwargs and isinstance(kwargs["passes"], bool):
-            raise InputError("passes must be an integer")
-        for key in _POSITIVE_KEYS + ("body_clearance_mm", "move_error_fraction"):
-            if key in kwargs:
-                if isinstance(kwargs[key], bool) or not isinstance(kwargs[key], int | float):
-                    raise InputError(f"{key} must be a number, got {kwargs[key]!r}")
-                kwargs[key] = float(kwargs[key])
         return Positioner(name=name, **kwargs)
     except InputError as exc:
         msg = str(exc)

@@ -59,12 +59,12 @@ def test_user_toml_works_like_a_preset(tmp_path):
 @pytest.mark.parametrize(
     "change, message",
     [
-        ("pitch_mm = -8.0", "pitch_mm must be a positive number"),
+        ("pitch_mm = -8.0", "pitch_mm must be > 0, got -8.0"),
         ("exclusion_mm = 9.0", "exclusion_mm (9.0) must be smaller than pitch_mm"),
         ("colour = 3", "unknown key(s) colour"),
         ('kind = "hexapod"', "kind must be one of"),
         ('pitch_mm = "eight"', "pitch_mm must be a number"),
-        ("passes = 0", "passes must be an integer"),
+        ("passes = 0", "passes must be >= 1 and <= 100"),
     ],
 )
 def test_bad_toml_is_named(tmp_path, change, message):

@@ -1,4 +1,5 @@
-"""One validating reader per artifact: every command and every stage reads its files through here.
+"""Every on-disk artifact's load (a validating reader) and save, and its form in memory: every
+command and every stage reads its files through here.
 
 A reader checks content, not only presence: the columns and their dtypes, finite values, ranges,
 row counts against the folder's own ``summary.json``, and consistency across the files of a
@@ -16,14 +17,19 @@ raises ``InputError`` with one line naming the file and the column or key; libra
     read_report(folder)             report.html
     read_run_record(out)            run.json
 
+    allocation_of(run)              an allocator run's allocation, in memory, checked alike
+    check_allocation, check_positioning   the checks of tables and reports made in memory
+    save_positioning, save_check, save_losses   write a folder atomically (an allocation folder
+                                    is written by ``allocator.outputs.write_allocation``)
+
 Digests recorded by the stages (``pipeline.stages``) are a second line of defence; these
 readers are the first.
 """
 
 from echidna_sim.artifacts._io import Column, quiet, read_json, read_table
 from echidna_sim.artifacts.allocation import AllocationFolder, allocation_of, read_allocation
-from echidna_sim.artifacts.check import CheckFolder, read_check
-from echidna_sim.artifacts.losses import LossesFolder, read_losses
+from echidna_sim.artifacts.check import CheckFolder, read_check, save_check
+from echidna_sim.artifacts.losses import LossesFolder, read_losses, save_losses
 from echidna_sim.artifacts.positioning import (
     TRAJECTORY_KEYS,
     Positioning,
@@ -50,7 +56,9 @@ __all__ = [
     "save_positioning",
     "match_positioning",
     "read_check",
+    "save_check",
     "read_losses",
+    "save_losses",
     "read_report",
     "read_run_record",
     "TRAJECTORY_KEYS",

@@ -3,11 +3,13 @@ and collisions.fits, against the positioning it checked."""
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from allocator.outputs import atomic_dir
 from echidna_sim.artifacts._io import (
     Column,
     fail,
@@ -74,3 +76,16 @@ def read_check(folder: str | Path, positioning: Positioning | None = None) -> Ch
                 keys_in(path, col, np.asarray(table[col], np.int64), known,
                          "a spine of the positioning")  # fmt: skip
     return CheckFolder(folder, rep, pairs, hits)
+
+
+def save_check(report: dict, pairs, folder: str | Path) -> None:
+    """Write a check folder (atomically): ``pairs.fits`` (every neighbour pair and iteration),
+    ``collisions.fits`` (the pairs that collided, without the COLLIDED column) and
+    ``check.json`` (``report``)."""
+    with atomic_dir(folder) as tmp:
+        hits = pairs[np.asarray(pairs["COLLIDED"], bool)]
+        hits.remove_column("COLLIDED")
+        hits.write(tmp / "collisions.fits", format="fits")
+        pairs.write(tmp / "pairs.fits", format="fits")
+        text = json.dumps(report, indent=2, allow_nan=False)
+        (tmp / "check.json").write_text(text + "\n")

@@ -3,12 +3,14 @@ losses_summary.ecsv, row for row against its allocation."""
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from allocator.outputs import atomic_dir
 from echidna_sim.artifacts._io import (
     Column,
     fail,
@@ -68,3 +70,20 @@ def read_losses(folder: str | Path, allocation: AllocationFolder | None = None) 
             if np.any(np.asarray(table[col]) != np.asarray(a[col])):
                 fail(fpath, f"column {col}: differs from the allocation's fibres")
     return LossesFolder(folder, rep, table, summary)
+
+
+def save_losses(report: dict, table, summary, folder: str | Path) -> None:
+    """Write a losses folder (atomically): ``losses.fits`` (``table``: one row per allocated
+    fibre), ``losses_summary.ecsv`` (``summary``: by class and spine type) and ``losses.json``
+    (``report``)."""
+    with atomic_dir(folder) as tmp:
+        table.write(tmp / "losses.fits", format="fits")
+        summary.write(tmp / "losses_summary.ecsv", format="ascii.ecsv", overwrite=True)
+        text = json.dumps(report, indent=2, allow_nan=False, default=_json)
+        (tmp / "losses.json").write_text(text + "\n")
+
+
+def _json(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not JSON serialisable: {type(x)}")

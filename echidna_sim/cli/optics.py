@@ -52,15 +52,18 @@ def run_losses_command(args) -> int:
 
 def add_optics_parser(sub) -> None:
     s = sub.add_parser("optics", help="FRD and defocus throughput for a list of tilts")
-    s.add_argument("--optics", required=True, help="optics preset (desi, 4most) or TOML file")
-    s.add_argument("--tilt-deg", required=True, help="comma-separated spine tilts, degrees")
-    s.add_argument("--frd-sigma-deg", type=float, help="intrinsic FRD sigma, deg (override)")
-    s.add_argument("--obstruction", type=float, help="central obstruction, linear (override)")
     s.add_argument(
-        "--focus",
-        choices=("best", "rms", "home"),
-        help="focus for a field of n(t) = 4t(1-t^2) tilts (default: preset's)",
+        "--optics",
+        required=True,
+        help="optics preset (desi, 4most), a design's name or a TOML file",
     )
+    s.add_argument("--tilt-deg", required=True, help="comma-separated spine tilts, degrees")
+    from echidna_sim.optics.losses import LossesConfig
+    from echidna_sim.optics.preset import OpticsPreset
+
+    overrides = ("frd_sigma_deg", "obstruction")
+    add_options(s, OpticsPreset, overrides, defaults=dict.fromkeys(overrides))  # None: the preset's
+    add_options(s, LossesConfig, ["focus"])  # for a field of n(t) = 4t(1-t^2) tilts
     s.add_argument("--json", action="store_true", help="print JSON instead of text")
     s.set_defaults(func=run_optics_command)
 
@@ -80,18 +83,12 @@ def _tilts(text: str) -> np.ndarray:
 def run_optics_command(args) -> int:
     from echidna_sim.design import load_optics_preset
     from echidna_sim.optics.model import optics_table
+    from echidna_sim.optics.preset import OpticsPreset
 
     preset = load_optics_preset(args.optics)
     theta = _tilts(args.tilt_deg)
-    changes = {}
-    if args.frd_sigma_deg is not None:
-        if not (math.isfinite(args.frd_sigma_deg) and 0 <= args.frd_sigma_deg < 10):
-            raise InputError(f"--frd-sigma-deg must be in [0, 10), got {args.frd_sigma_deg}")
-        changes["frd_sigma_deg"] = args.frd_sigma_deg
-    if args.obstruction is not None:
-        if not (math.isfinite(args.obstruction) and 0 <= args.obstruction < 1):
-            raise InputError(f"--obstruction must be in [0, 1), got {args.obstruction}")
-        changes["obstruction"] = args.obstruction
+    names = [n for n in ("frd_sigma_deg", "obstruction") if getattr(args, n) is not None]
+    changes = options_from(OpticsPreset, args, names)
     if changes:
         preset = dataclasses.replace(preset, **changes)
     d = optics_table(preset, theta, args.focus)

@@ -11,7 +11,6 @@ of physics against envelopes is the verdict: a collision the envelopes allowed i
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +19,7 @@ import numpy as np
 
 from allocator import InputError
 from allocator.envelopes import envelopes_conflict
-from allocator.outputs import atomic_dir, design_cards, package_versions
+from allocator.outputs import design_cards, package_versions
 from allocator.params import check_fields, param
 from echidna_sim.artifacts import (
     AllocationFolder,
@@ -28,6 +27,7 @@ from echidna_sim.artifacts import (
     match_positioning,
     read_allocation,
     read_positioning,
+    save_check,
 )
 from echidna_sim.collide.collisions import CheckResult, check_trajectories
 from echidna_sim.collide.shapes import SpineParts
@@ -250,10 +250,4 @@ def write_check(run: CheckRun, out: str | Path) -> None:
     )
     design = run.positioning.report.get("design") or {}
     pairs.meta.update(design_cards(design.get("name"), design.get("digest")))
-    with atomic_dir(out) as tmp:
-        hits = pairs[pairs["COLLIDED"]]
-        hits.remove_column("COLLIDED")
-        hits.write(tmp / "collisions.fits", format="fits")
-        pairs.write(tmp / "pairs.fits", format="fits")
-        text = json.dumps(check_dict(run), indent=2, allow_nan=False)
-        (tmp / "check.json").write_text(text + "\n")
+    save_check(check_dict(run), pairs, out)

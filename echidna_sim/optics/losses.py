@@ -12,7 +12,6 @@ regimes).  The spine length and patrol radius come from the allocation, the opti
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,17 +19,19 @@ from pathlib import Path
 import numpy as np
 
 from allocator.errors import InputError
-from allocator.outputs import atomic_dir, design_cards, package_versions
+from allocator.outputs import design_cards, package_versions
 from allocator.params import check_fields, param
 from echidna_sim.artifacts import (
     AllocationFolder,
     match_positioning,
     read_allocation,
     read_positioning,
+    save_losses,
 )
 from echidna_sim.design import optics_for_allocation
 from echidna_sim.optics.model import OpticsModel, sn_factor
 from echidna_sim.optics.preset import FOCUS_MODES, NOISE_REGIMES
+from echidna_sim.optics.reach import check_reach
 from echidna_sim.optics.tilt_stats import CUBIC, cubic_fit, tilt_summary
 
 __all__ = ["LossesConfig", "run_losses", "write_losses", "summarise"]
@@ -112,8 +113,7 @@ def tilt_geometry(positioner: dict, where) -> tuple[float, float]:
         ) from None
     if not (math.isfinite(length_mm) and math.isfinite(patrol_mm) and 0 < patrol_mm < length_mm):
         raise InputError(f"{where}: needs 0 < patrol_radius_mm < spine_length_mm")
-    if patrol_mm >= 0.2 * length_mm:
-        raise InputError(f"{where}: patrol_radius_mm must be under 20% of spine_length_mm")
+    check_reach(length_mm, patrol_mm, where)
     return length_mm, patrol_mm
 
 
@@ -319,19 +319,7 @@ def summary_table(report: dict):
 def write_losses(result: dict, out: str | Path) -> None:
     design = result["report"]["design"]
     result["table"].meta.update(design_cards(design["name"], design["digest"]))
-    with atomic_dir(out) as tmp:
-        result["table"].write(tmp / "losses.fits", format="fits")
-        summary_table(result["report"]).write(
-            tmp / "losses_summary.ecsv", format="ascii.ecsv", overwrite=True
-        )
-        text = json.dumps(result["report"], indent=2, allow_nan=False, default=_json)
-        (tmp / "losses.json").write_text(text + "\n")
-
-
-def _json(x):
-    if isinstance(x, np.generic):
-        return x.item()
-    raise TypeError(f"not JSON serialisable: {type(x)}")
+    save_losses(result["report"], result["table"], summary_table(result["report"]), out)
 
 
 def format_losses(report: dict) -> str:

@@ -9,9 +9,11 @@ the properties give radians and um.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import MISSING, asdict, dataclass, fields
 
 from allocator.errors import InputError
+from allocator.params import ParameterError, check_fields, param
+from echidna_sim.optics.reach import check_reach
 
 __all__ = [
     "OpticsPreset",
@@ -41,16 +43,17 @@ _SECTIONS = {
 @dataclass(frozen=True)
 class OpticsPreset:
     name: str
-    focal_ratio: float
-    obstruction: float
-    plate_scale_um_per_arcsec: float
-    core_diameter_um: float
-    frd_sigma_deg: float
-    collimator_focal_ratio: float
-    fwhm_arcsec: float
-    moffat_beta: float
-    length_mm: float
-    patrol_radius_mm: float
+    focal_ratio: float = param(MISSING, "telescope beam focal ratio", gt=0)
+    obstruction: float = param(MISSING, "central obstruction, linear", ge=0, lt=1)
+    plate_scale_um_per_arcsec: float = param(MISSING, "plate scale", unit="um/arcsec", gt=0)
+    core_diameter_um: float = param(MISSING, "fibre core diameter", unit="um", gt=0)
+    frd_sigma_deg: float = param(MISSING, "intrinsic FRD sigma", unit="deg", ge=0, lt=10)
+    collimator_focal_ratio: float = param(MISSING, "spectrograph collimator's focal ratio", gt=0)
+    fwhm_arcsec: float = param(MISSING, "seeing FWHM", unit="arcsec", gt=0)
+    moffat_beta: float = param(MISSING, "seeing profile's Moffat beta", gt=1)
+    length_mm: float = param(MISSING, "spine length (the design's spine)", unit="mm", gt=0)
+    patrol_radius_mm: float = param(MISSING, "patrol radius (the design's lattice)", unit="mm",
+                                    gt=0)  # fmt: skip
     mode: str = "best"
     regime: str = "sky"
     description: str = ""
@@ -58,23 +61,14 @@ class OpticsPreset:
 
     def __post_init__(self):
         where = f"optics preset {self.source or self.name!r}"
-        for key in (
-            "focal_ratio",
-            "plate_scale_um_per_arcsec",
-            "core_diameter_um",
-            "collimator_focal_ratio",
-            "fwhm_arcsec",
-            "length_mm",
-            "patrol_radius_mm",
-        ):
-            _check(where, key, getattr(self, key), lambda v: v > 0, "a positive number")
-        _check(where, "obstruction", self.obstruction, lambda v: 0 <= v < 1, "in [0, 1)")
-        _check(where, "frd_sigma_deg", self.frd_sigma_deg, lambda v: 0 <= v < 10, "in [0, 10)")
-        _check(where, "moffat_beta", self.moffat_beta, lambda v: v > 1, "above 1")
+        try:
+            check_fields(self)
+        except ParameterError as exc:
+            raise ParameterError(exc.name, exc.problem, text=f"{where}: {exc.text}") from None
         if self.focal_ratio < 0.6 or self.collimator_focal_ratio < 0.6:
             raise InputError(f"{where}: focal ratios below f/0.6 have no real cone (NA > 0.83)")
-        if self.patrol_radius_mm >= 0.2 * self.length_mm:
-            raise InputError(f"{where}: patrol_radius_mm must be under 20% of length_mm")
+        names = ("length_mm", "patrol_radius_mm")
+        check_reach(self.length_mm, self.patrol_radius_mm, where, names)
         if self.mode not in FOCUS_MODES:
             raise InputError(f"{where}: focus.mode must be one of {FOCUS_MODES}, got {self.mode!r}")
         if self.regime not in NOISE_REGIMES:
@@ -97,13 +91,6 @@ class OpticsPreset:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def _check(where, key, value, ok, what):
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError(f"{where}: {key} must be a number, got {value!r}")
-    if not ok(value):
-        raise InputError(f"{where}: {key} must be {what}, got {value!r}")
 
 
 def optics_from_dict(raw: dict, name: str, source: str) -> OpticsPreset:

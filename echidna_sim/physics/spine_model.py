@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 from allocator import InputError
 from allocator.params import ParameterError, check_fields, param
 from echidna_sim.data import models_dir
+from echidna_sim.optics.reach import check_reach
 
 __all__ = [
     "SpineGeometry",
@@ -77,8 +78,7 @@ class SpineGeometry:
             raise InputError(f"{where}: tube_tip_radius_mm must not exceed tube_base_radius_mm")
         if self.ferrule_length_mm + self.ball_radius_mm >= self.spine_length_mm:
             raise InputError(f"{where}: ferrule and ball do not fit in spine_length_mm")
-        if self.patrol_radius_mm >= 0.2 * self.spine_length_mm:
-            raise InputError(f"{where}: patrol_radius_mm must be under 20% of spine_length_mm")
+        check_reach(self.spine_length_mm, self.patrol_radius_mm, where)
         if self.counterweight_offset_mm - self.counterweight_length_mm / 2 < self.ball_radius_mm:
             raise InputError(f"{where}: the counterweight overlaps the ball; increase its offset")
 
