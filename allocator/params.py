@@ -32,6 +32,7 @@ __all__ = [
     "fields_of",
     "check_fields",
     "check_value",
+    "read_section",
     "add_options",
     "options_from",
     "describe",
@@ -165,13 +166,30 @@ def check_value(f: Field, value):
     return value
 
 
-def check_fields(obj) -> None:
+def check_fields(obj, where: str | None = None) -> None:
     """Check every parameter field of a dataclass instance (in ``__post_init__``); a frozen
-    instance gets the checked values (an int given for a float becomes the float)."""
+    instance gets the checked values (an int given for a float becomes the float).  ``where``
+    (a file, a preset) prefixes the message of a bad value."""
     for name, f in fields_of(obj).items():
-        value = check_value(f, getattr(obj, name))
+        try:
+            value = check_value(f, getattr(obj, name))
+        except ParameterError as exc:
+            if where is None:
+                raise
+            raise ParameterError(exc.name, exc.problem, text=f"{where}: {exc.text}") from None
         if value is not getattr(obj, name):
             object.__setattr__(obj, name, value)
+
+
+def read_section(raw: dict, section: str, keys, source: str) -> dict:
+    """The table ``[section]`` of parsed TOML (empty if absent), with no key outside ``keys``."""
+    got = raw.get(section, {})
+    if not isinstance(got, dict):
+        raise InputError(f"{source}: [{section}] must be a table")
+    bad = sorted(set(got) - set(keys))
+    if bad:
+        raise InputError(f"{source}: unknown key(s) in [{section}]: {', '.join(bad)}")
+    return got
 
 
 def describe(f: Field) -> str:

@@ -20,7 +20,7 @@ from importlib import resources
 from pathlib import Path
 
 from .errors import InputError
-from .params import ParameterError, check_fields, param
+from .params import check_fields, param, read_section
 
 __all__ = ["Positioner", "SpineType", "load_positioner", "preset_names", "EXCLUSION_READINGS"]
 
@@ -95,10 +95,7 @@ class Positioner:
 
     def __post_init__(self):
         where = f"positioner {self.name!r}"
-        try:
-            check_fields(self)
-        except ParameterError as exc:
-            raise ParameterError(exc.name, exc.problem, text=f"{where}: {exc.text}") from None
+        check_fields(self, where)
         if self.exclusion_mm >= self.pitch_mm:
             raise InputError(
                 f"{where}: exclusion_mm ({self.exclusion_mm}) must be smaller than pitch_mm "
@@ -198,13 +195,7 @@ def positioner_keys(raw: dict, source: str) -> dict:
         raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
     flat = {k: raw[k] for k in ("description", "kind") if k in raw}
     for section, keys in (("lattice", LATTICE_KEYS), ("allocator", ALLOCATOR_KEYS)):
-        got = raw.get(section, {})
-        if not isinstance(got, dict):
-            raise InputError(f"{source}: [{section}] must be a table")
-        bad = sorted(set(got) - set(keys))
-        if bad:
-            raise InputError(f"{source}: unknown key(s) in [{section}]: {', '.join(bad)}")
-        flat.update(got)
+        flat.update(read_section(raw, section, keys, source))
     for section in ("spine", "drive", "optics"):
         if section in raw and not isinstance(raw[section], dict):
             raise InputError(f"{source}: [{section}] must be a table")

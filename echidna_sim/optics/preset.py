@@ -12,7 +12,7 @@ import math
 from dataclasses import MISSING, asdict, dataclass, fields
 
 from allocator.errors import InputError
-from allocator.params import ParameterError, check_fields, param
+from allocator.params import check_fields, param, read_section
 from echidna_sim.optics.reach import check_reach
 
 __all__ = [
@@ -61,10 +61,7 @@ class OpticsPreset:
 
     def __post_init__(self):
         where = f"optics preset {self.source or self.name!r}"
-        try:
-            check_fields(self)
-        except ParameterError as exc:
-            raise ParameterError(exc.name, exc.problem, text=f"{where}: {exc.text}") from None
+        check_fields(self, where)
         if self.focal_ratio < 0.6 or self.collimator_focal_ratio < 0.6:
             raise InputError(f"{where}: focal ratios below f/0.6 have no real cone (NA > 0.83)")
         names = ("length_mm", "patrol_radius_mm")
@@ -99,13 +96,7 @@ def optics_from_dict(raw: dict, name: str, source: str) -> OpticsPreset:
         raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
     values = {}
     for section, keys in _SECTIONS.items():
-        got = raw.get(section, {})
-        if not isinstance(got, dict):
-            raise InputError(f"{source}: [{section}] must be a table")
-        bad = sorted(set(got) - set(keys))
-        if bad:
-            raise InputError(f"{source}: unknown key(s) in [{section}]: {', '.join(bad)}")
-        values.update(got)
+        values.update(read_section(raw, section, keys, source))
     required = {f.name for f in fields(OpticsPreset)} - {
         "name",
         "mode",

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from allocator import InputError
-from allocator.params import ParameterError, check_fields, param
+from allocator.params import check_fields, param, read_section
 from echidna_sim.data import models_dir
 from echidna_sim.optics.reach import check_reach
 
@@ -35,14 +35,6 @@ N_TUBE_SECTIONS = 4  # spine.xml's tube_1..tube_4
 # return (normal force 0..2.2 x preload, contact open); 5 keeps it closed up to 0.4 um amplitude
 # on both presets and changes the step by under 0.01% (README, "contact settings").
 CONTACT_DAMPRATIO = 5.0
-
-
-def _checked(obj, where: str) -> None:
-    """Check every parameter field of ``obj``; a bad value names the parameter and ``where``."""
-    try:
-        check_fields(obj)
-    except ParameterError as exc:
-        raise ParameterError(exc.name, exc.problem, text=f"{where}: {exc.text}") from None
 
 
 def _mm(default, help, **kw):
@@ -73,7 +65,7 @@ class SpineGeometry:
     counterweight_offset_mm: float = _mm(25.0, "centre of the counterweight below the pivot")
 
     def validate(self, where: str) -> None:
-        _checked(self, where)
+        check_fields(self, where)
         if self.tube_tip_radius_mm > self.tube_base_radius_mm:
             raise InputError(f"{where}: tube_tip_radius_mm must not exceed tube_base_radius_mm")
         if self.ferrule_length_mm + self.ball_radius_mm >= self.spine_length_mm:
@@ -96,7 +88,7 @@ class ContactParams:
     timestep_s: float = param(1e-5, "MuJoCo time step", unit="s", gt=0)
 
     def validate(self, where: str) -> None:
-        _checked(self, where)
+        check_fields(self, where)
         if self.timestep_s > 1e-4:
             raise InputError(f"{where}: timestep_s above 1e-4 s cannot resolve the fast return")
 
@@ -112,7 +104,7 @@ class DriveParams:
     rate_hz: float = param(400.0, "repetition rate", unit="Hz", gt=0)
 
     def validate(self, where: str) -> None:
-        _checked(self, where)
+        check_fields(self, where)
         if self.return_ms > self.ramp_ms:
             raise InputError(
                 f"{where}: return_ms ({self.return_ms}) is slower than ramp_ms ({self.ramp_ms}); "
@@ -151,7 +143,7 @@ class NonIdealParams:
     zenith_deg: float = param(0.0, "zenith distance of the focal plane", unit="deg", ge=0, le=90)
 
     def validate(self, where: str) -> None:
-        _checked(self, where)
+        check_fields(self, where)
 
 
 _SECTIONS = {
@@ -198,18 +190,7 @@ def preset_from_dict(raw: dict, name: str, source: str = "<dict>") -> SpinePrese
         raise InputError(f"{source}: unknown key(s) {', '.join(unknown)}")
     kwargs = {}
     for section, cls in _SECTIONS.items():
-        values = raw.get(section, {})
-        if not isinstance(values, dict):
-            raise InputError(f"{source}: [{section}] must be a table")
-        bad = sorted(set(values) - set(cls.__dataclass_fields__))
-        if bad:
-            raise InputError(f"{source}: unknown key(s) in [{section}]: {', '.join(bad)}")
-        for key, value in values.items():
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise InputError(f"{source}: {section}.{key} must be a number, got {value!r}")
-        if section == "drive" and "axes" in values and not isinstance(values["axes"], int):
-            raise InputError(f"{source}: drive.axes must be an integer")
-        kwargs[section] = cls(**values)
+        kwargs[section] = cls(**read_section(raw, section, cls.__dataclass_fields__, source))
     description = raw.get("description", "")
     if not isinstance(description, str):
         raise InputError(f"{source}: description must be a string")
