@@ -196,9 +196,11 @@ def test_real_ctrl_c_mid_stage(tmp_path):
     cmd = [sys.executable, "-m", "echidna_sim.cli", "run", str(config), "--out", str(out)]
     # a shell that started the suite in the background ignores SIGINT, and a child inherits
     # that: give the command the default disposition, as a terminal's Ctrl-C finds it
+    def default_sigint():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     proc = subprocess.Popen([*cmd, "--no-progress"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)  # fmt: skip
     deadline = time.monotonic() + 300
     while not (out / "allocation" / "stage.json").is_file() and time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
