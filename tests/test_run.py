@@ -194,13 +194,14 @@ def test_real_ctrl_c_mid_stage(tmp_path):
     config.write_text(SMALL.replace("patch_spines = 4", "patch_spines = 7"))
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "echidna_sim.cli", "run", str(config), "--out", str(out)]
+
     # a shell that started the suite in the background ignores SIGINT, and a child inherits
     # that: give the command the default disposition, as a terminal's Ctrl-C finds it
     def default_sigint():
         signal.signal(signal.SIGINT, signal.SIG_DFL)
 
-    proc = subprocess.Popen([*cmd, "--no-progress"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)  # fmt: skip
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE, "text": True}
+    proc = subprocess.Popen([*cmd, "--no-progress"], preexec_fn=default_sigint, **pipes)
     deadline = time.monotonic() + 300
     while not (out / "allocation" / "stage.json").is_file() and time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
