@@ -169,14 +169,15 @@ def check_value(f: Field, value):
 def check_fields(obj, where: str | None = None) -> None:
     """Check every parameter field of a dataclass instance (in ``__post_init__``); a frozen
     instance gets the checked values (an int given for a float becomes the float).  ``where``
-    (a file, a preset) prefixes the message of a bad value."""
+    (a file, a preset) prefixes the message of a bad value, which is then a plain
+    ``InputError``: the value came from there, not from a flag the command line could name."""
     for name, f in fields_of(obj).items():
         try:
             value = check_value(f, getattr(obj, name))
         except ParameterError as exc:
             if where is None:
                 raise
-            raise ParameterError(exc.name, exc.problem, text=f"{where}: {exc.text}") from None
+            raise InputError(f"{where}: {exc}") from None
         if value is not getattr(obj, name):
             object.__setattr__(obj, name, value)
 
