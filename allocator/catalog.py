@@ -133,7 +133,8 @@ def read_catalog(path: str | Path, pos: Positioner) -> Catalog:
         if name not in cols:
             if default is None:
                 raise InputError(f"{where}: missing column {name}")
-            return np.full(len(tab), default, dtype=dtype)
+            # a str default keeps its length (np.full with dtype=str would cut it to one char)
+            return np.full(len(tab), default, dtype=None if dtype is str else dtype)
         col = tab[cols[name]]
         if (
             hasattr(col, "mask")

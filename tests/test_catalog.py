@@ -137,3 +137,11 @@ def test_radec_without_a_mean_direction(tmp_path):
     )
     with pytest.raises(InputError, match="no mean direction"):
         read_catalog(tmp_path / "c.ecsv", load_positioner("desi-echidna"))
+
+
+def test_a_catalogue_without_class_keeps_the_whole_default_name(tmp_path):
+    """No CLASS column: every target's class is "TARGET" (it was cut to "T", a 1-char array)."""
+    path = tmp_path / "cat.fits"
+    _table(CLASS=None).write(path, format="fits")
+    cat = read_catalog(path, load_positioner("desi-echidna"))
+    assert list(cat.cls) == ["TARGET"] * 5

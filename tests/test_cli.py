@@ -213,3 +213,12 @@ def test_presets_lists_every_preset(capsys):
     text = capsys.readouterr().out
     for name in ("desi-thetaphi", "desi-echidna", "despec-mohawk", "4most-echidna", "4most-aesop"):
         assert name in text
+
+
+def test_version_and_help_return_zero(capsys):
+    from importlib import metadata
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"echidna-sim {metadata.version('echidna-sim')}"
+    assert main(["allocate", "--help"]) == 0
+    assert "--move-error-fraction" in capsys.readouterr().out

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from importlib import metadata
 
 from allocator import InputError
 from allocator.params import ParameterError
@@ -27,6 +28,7 @@ __all__ = ["main", "build_parser"]
 
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="echidna-sim", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"echidna-sim {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     _allocator.add_allocate_parser(sub)
     _allocator.add_presets_parser(sub)
@@ -44,7 +46,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _dispatch(argv: list[str]) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help and --version print and stop (errors are InputError)
+        return int(exc.code or 0)
     try:
         return args.func(args)
     except ParameterError as exc:  # the library names the parameter; the user typed a flag
@@ -52,6 +57,13 @@ def _dispatch(argv: list[str]) -> int:
         if flag is None:
             raise
         raise InputError(exc.named(flag)) from None
+
+
+def _version() -> str:
+    try:
+        return metadata.version("echidna-sim")
+    except metadata.PackageNotFoundError:  # running from a source tree that is not installed
+        return "(not installed)"
 
 
 def _flag_of(parser: argparse.ArgumentParser, command: str, name: str) -> str | None:
