@@ -231,8 +231,7 @@ def _legacy_spine(positioner: dict) -> SpinePreset:
     length = float(positioner.get("spine_length_mm", 0.0))
     pitch = float(positioner.get("pitch_mm", 0.0))
     same_length = []
-    for name in spine_preset_names():
-        p = load_spine_preset(name)
+    for _, (_, p) in sorted(_sections("spine").items()):  # by spine name, as before
         if abs(p.geometry.spine_length_mm - length) < 1e-6:
             if abs(p.geometry.pitch_mm - pitch) < 1e-6:
                 return p

@@ -81,6 +81,11 @@ def _kind_ok(kind: str, dtype: np.dtype) -> bool:
 def read_table(path: Path, columns: tuple[Column, ...], rows: int | None = None):
     """A FITS or ECSV table with ``columns`` checked (kind, finite, range) and, when given, its
     row count; returns the astropy Table with string columns decoded."""
+    return check_table(load_table(path), columns, path, rows)
+
+
+def load_table(path: Path):
+    """A FITS or ECSV table as it is on disk (unchecked: ``check_table`` checks it)."""
     from astropy.table import Table
 
     path = Path(path)
@@ -89,10 +94,9 @@ def read_table(path: Path, columns: tuple[Column, ...], rows: int | None = None)
     fmt = "ascii.ecsv" if path.suffix == ".ecsv" else "fits"
     try:
         with quiet():
-            table = Table.read(path, format=fmt)
+            return Table.read(path, format=fmt)
     except Exception as exc:  # astropy raises many types for a file that is not a table
         fail(path, f"unreadable {fmt.split('.')[-1].upper()} table ({exc})".splitlines()[0])
-    return check_table(table, columns, path, rows)
 
 
 def check_table(table, columns: tuple[Column, ...], path: Path, rows: int | None = None):

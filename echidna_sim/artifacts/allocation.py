@@ -21,6 +21,7 @@ from echidna_sim.artifacts._io import (
     fail,
     integer,
     keys_in,
+    load_table,
     number,
     read_json,
     read_npz,
@@ -100,7 +101,7 @@ def read_allocation(folder: str | Path, full: bool = False) -> AllocationFolder:
         if not (folder / name).is_file():
             raise InputError(f"{folder}: missing {name} (not an allocation folder?)")
     summary = read_json(folder / "summary.json", _SUMMARY_KEYS)
-    tables = {n: read_table(folder / n, ()) for n in ("homes.fits", "allocation.fits",
+    tables = {n: load_table(folder / n) for n in ("homes.fits", "allocation.fits",
                                                       "targets.fits")}  # fmt: skip
     return check_allocation(summary, tables, folder, full)
 

@@ -17,6 +17,7 @@ from echidna_sim.design import (
     optics_of,
     spine_of,
 )
+from echidna_sim.pipeline.run_config import arguments
 
 __all__ = ["RunPlan", "preflight", "planned_stages", "allocation_config"]
 
@@ -121,20 +122,9 @@ def preflight(cfg: dict) -> RunPlan:
 
 
 def allocation_config(cfg: dict):
-
-    pos, a = cfg["positioner"], cfg["allocate"]
+    """The allocator's configuration of a checked run configuration."""
     return AllocationConfig(
-        geometry=pos["geometry"],
-        catalog=cfg["catalog"]["source"],
-        field_deg=pos["field_deg"],
-        passes=pos["passes"],
-        seed=a["seed"],
-        anneal=AnnealSettings(trials_per_sp=a["trials_per_sp"], reassign=a["reassign"]),
-        merit=MeritModel(tilt_weight=a["tilt_weight"], tilt_reading=a["tilt_reading"]),
-        exact=a["exact"],
-        exact_time_limit_s=a["exact_time_limit_s"],
-        exclusion_reading=a["exclusion_reading"],
-        move_error_fraction=pos["move_error_fraction"],
-        dither=pos["dither"],
-        type_layout=pos["type_layout"],
+        **arguments(cfg, AllocationConfig),
+        anneal=AnnealSettings(**arguments(cfg, AnnealSettings)),
+        merit=MeritModel(**arguments(cfg, MeritModel)),
     )

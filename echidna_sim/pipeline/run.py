@@ -25,6 +25,7 @@ from allocator.params import ParameterError
 from allocator.resources import check_memory
 from echidna_sim import artifacts
 from echidna_sim.pipeline.plan import RunPlan, allocation_config, preflight
+from echidna_sim.pipeline.run_config import arguments
 from echidna_sim.pipeline.run_folder import RunFolder
 from echidna_sim.pipeline.stages import (
     STAGES,
@@ -56,23 +57,12 @@ def _write_position(cfg: dict, allocation, backend: str, progress: bool):
         from echidna_sim.physics.position import PositionConfig, run_position, write_position
 
         p = cfg["position"]
-        golf = GolfSettings(
-            scheme=p["scheme"],
-            error_fraction=p["error_fraction"],
-            tolerance_um=p["tolerance_um"],
-            max_iterations=p["max_iterations"],
-            metrology_noise_um=p["metrology_noise_um"],
-            dropout=p["dropout"],
-            golf_moves=p["golf_moves"],
-        )
         pc = PositionConfig(
             allocation=str(allocation.folder),
-            pass_number=p["pass"],
-            seed=p["seed"],
+            **arguments(cfg, PositionConfig),
             backend=backend,
             spines=p["patch_spines"] if backend == "mujoco" else None,
-            spine_preset=p["spine"],
-            golf=golf,
+            golf=GolfSettings(**arguments(cfg, GolfSettings)),
         )
         options = {"spread_scale": p["spread_scale"]} if backend == "fast" else None
         run = run_position(pc, progress, options, allocation=allocation.artifact)
@@ -88,13 +78,8 @@ def _write_check(cfg: dict, allocation, positioning):
     def write(folder: Path) -> None:
         from echidna_sim.collide.check import CheckConfig, run_check, write_check
 
-        c = cfg["check"]
-        cc = CheckConfig(
-            positioning=str(positioning.folder),
-            allocation=str(allocation.folder),
-            path_slack_um=c["path_slack_um"],
-            resolution_um=c["resolution_um"],
-        )
+        cc = CheckConfig(str(positioning.folder), str(allocation.folder),
+                         **arguments(cfg, CheckConfig))  # fmt: skip
         write_check(run_check(cc, positioning.artifact, allocation.artifact), folder)
 
     return write
@@ -106,21 +91,9 @@ def _write_losses(cfg: dict, allocation, positioning):
     def write(folder: Path) -> None:
         from echidna_sim.optics.losses import LossesConfig, run_losses, write_losses
 
-        lc = cfg["losses"]
-        write_losses(
-            run_losses(
-                LossesConfig(
-                    allocation=str(allocation.folder),
-                    optics=lc["optics"],
-                    positioning=str(positioning.folder),
-                    focus=lc["focus"],
-                    noise=lc["noise"],
-                ),
-                allocation.artifact,
-                positioning.artifact,
-            ),
-            folder,
-        )
+        lc = LossesConfig(str(allocation.folder), positioning=str(positioning.folder),
+                          **arguments(cfg, LossesConfig))  # fmt: skip
+        write_losses(run_losses(lc, allocation.artifact, positioning.artifact), folder)
 
     return write
 

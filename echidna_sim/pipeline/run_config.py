@@ -46,6 +46,7 @@ __all__ = [
     "validate_run_config",
     "read_toml",
     "config_table",
+    "arguments",
     "MOCK_SOURCES",
 ]
 
@@ -127,6 +128,13 @@ DEFAULTS: dict[str, dict] = {s: {k: f.default for k, f in fs.items()} for s, fs 
 ALIASES: dict[str, dict[str, str]] = {
     s: {a: k for k, f in fs.items() for a in f.meta.aliases} for s, fs in _FIELDS.items()
 }
+
+
+def arguments(cfg: dict, cls) -> dict:
+    """The keyword arguments of ``cls`` held by a checked configuration: every key that
+    ``SCHEMA`` maps to one of its fields, by the field's name."""
+    return {name: cfg[section][key] for section, keys in SCHEMA.items()
+            for key, (owner, name) in keys.items() if owner is cls}  # fmt: skip
 
 
 def canonical_key(section: str, key: str) -> str:
