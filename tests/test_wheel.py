@@ -32,8 +32,8 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
     python = venv / "bin" / "python"
-    subprocess.run([str(python), "-m", "pip", "install", "-q", str(wheel)], check=True,
-                   capture_output=True, timeout=900)  # fmt: skip
+    install = [str(python), "-m", "pip", "install", "-q", "--no-compile", str(wheel)]
+    subprocess.run(install, check=True, capture_output=True, timeout=900)
     drop = ("PYTHONPATH", "VIRTUAL_ENV", "ECHIDNA_SIM_MODELS", "PYTHONHOME")
     env = {k: v for k, v in os.environ.items() if k not in drop}
     checkout_venv = str(ROOT / ".venv")
