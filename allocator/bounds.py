@@ -23,7 +23,13 @@ from scipy.sparse.csgraph import maximum_flow
 from .candidates import Candidates
 from .conflicts import Conflicts
 
-__all__ = ["max_flow_bound", "lp_bound", "exact_optimum", "constraint_matrix"]
+__all__ = [
+    "max_flow_bound",
+    "lp_bound",
+    "exact_optimum",
+    "lexicographic_optimum",
+    "constraint_matrix",
+]
 
 
 def max_flow_bound(cands: Candidates, numobs: np.ndarray, allowed: np.ndarray | None = None) -> int:
@@ -160,3 +166,42 @@ def exact_optimum(
         "seconds": time.perf_counter() - t0,
         "x": x,
     }
+
+
+def lexicographic_optimum(
+    cands: Candidates,
+    conf: Conflicts,
+    numobs: np.ndarray,
+    level: np.ndarray,
+    time_limit_s: float = 300.0,
+) -> dict:
+    """The level-by-level optimum of the strict priority rule by MILP (HiGHS): the most
+    observations of level 0 (the highest PRIORITY); then, holding that count, the most of level
+    1; and so on.  ``level`` is each target's rank (``priority.priority_levels``)."""
+    t0 = time.perf_counter()
+    a, ub, xu = constraint_matrix(cands, conf, numobs)
+    cand_level = np.asarray(level)[cands.target]
+    rows, lows, out, optimal = [a], [np.full(ub.size, -np.inf)], [], True
+    highs = [ub]
+    for k in range(int(level.max()) + 1 if np.size(level) else 0):
+        cost = -(cand_level == k).astype(float)
+        if not np.any(cost):
+            out.append(0)
+            continue
+        res = milp(
+            cost,
+            constraints=LinearConstraint(
+                sparse.vstack(rows).tocsr(), np.concatenate(lows), np.concatenate(highs)
+            ),  # fmt: skip
+            integrality=np.ones(cands.n),
+            bounds=Bounds(np.zeros(cands.n), xu),
+            options={"time_limit": float(time_limit_s), "mip_rel_gap": 0.0},
+        )
+        optimal &= bool(res.status == 0)
+        best = 0 if res.x is None else int(round(-res.fun))
+        out.append(best)
+        rows.append(sparse.csr_matrix(-cost[None, :]))  # hold this level's count
+        lows.append(np.array([best - 0.5]))
+        highs.append(np.array([np.inf]))
+    return {"observations_by_level": out, "optimal": optimal,
+            "seconds": time.perf_counter() - t0}  # fmt: skip

@@ -13,6 +13,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .catalog import Catalog
+from .focal_plane import fiducial_blocked
 from .lattice import Homes
 from .merit import MeritModel
 from .positioner import Positioner
@@ -47,20 +48,37 @@ class Candidates(NamedTuple):
 
 
 def build_candidates(pos: Positioner, homes: Homes, cat: Catalog, merit: MeritModel) -> Candidates:
-    """Find every target within the patrol radius of every enabled spine of its type, per pass."""
+    """Find every target within the reach of every enabled spine of a type it may go to, per
+    pass: within the patrol radius and, for a theta-phi robot with an inner reach, not nearer
+    than ``reach_inner_mm`` to its home; never nearer a fiducial than its exclusion."""
     s, p = homes.n_spines, homes.n_passes
+    inner = pos.reach_inner_mm
+    blocked = {}  # pass -> (T,) bool, targets inside a fiducial's exclusion (None: no fiducials)
     parts = []
     for t in range(len(homes.type_names)):
-        tsel = np.flatnonzero(cat.target_type == t)
+        allowed = cat.target_type == t if cat.allowed_types is None else cat.allowed_types[:, t]
+        tsel = np.flatnonzero(allowed)
         ssel = np.flatnonzero((homes.spine_type == t) & ~homes.disabled)
         if tsel.size == 0 or ssel.size == 0:
             continue
-        tree_t = cKDTree(cat.xy_mm[tsel])
+        trees = {}  # the targets' tree per pass (one for all passes without a tiles file)
         for k in range(p):
+            key = 0 if cat.pass_xy_mm is None else k
+            if key not in trees:
+                trees[key] = cKDTree(cat.xy_in_pass(k)[tsel])
+            tree_t = trees[key]
             tree_s = cKDTree(homes.home_xy_mm[k, ssel])
             hits = tree_s.sparse_distance_matrix(
                 tree_t, pos.patrol_radius_mm, output_type="ndarray"
             )
+            if inner > 0:  # the annulus of a theta-phi robot
+                hits = hits[hits["v"] >= inner]
+            if k not in blocked:
+                blocked[k] = fiducial_blocked(
+                    homes.fiducials_in_pass(k), cat.xy_in_pass(k), pos.fiducial_radius_mm
+                )
+            if blocked[k] is not None:
+                hits = hits[~blocked[k][tsel[hits["j"]]]]
             parts.append(
                 (
                     np.full(hits.size, k, np.int16),

@@ -71,20 +71,36 @@ def build_conflicts(
 def _exclusion(cat: Catalog, cands: Candidates, min_sep: float):
     """(b): candidates in one pass, on different spines, whose targets are closer than min_sep."""
     t = cat.n_targets
-    tree = cKDTree(cat.xy_mm)
-    close = tree.query_pairs(np.nextafter(min_sep, 0.0), output_type="ndarray").astype(np.int64)
     key = cands.pass_index.astype(np.int64) * t + cands.target
     order = np.argsort(key, kind="stable")
     counts = np.bincount(key, minlength=t * cands.n_passes)
     key_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return exclusion_pairs(key_ptr, order.astype(np.int64), cands.spine, close, t, cands.n_passes)
+    order = order.astype(np.int64)
+    if cat.pass_xy_mm is None:  # one set of close pairs serves every pass
+        close = _close_pairs(cat.xy_mm, min_sep)
+        return exclusion_pairs(key_ptr, order, cands.spine, close, t, cands.n_passes)
+    # a tiles file: each pass sees the targets through its own pointing
+    parts = []
+    for k in range(cands.n_passes):
+        close = _close_pairs(cat.xy_in_pass(k), min_sep)
+        # the kernel walks every pass; give it this pass's slots only
+        ptr_k = key_ptr.copy()
+        ptr_k[: k * t + 1] = key_ptr[k * t]
+        ptr_k[(k + 1) * t :] = key_ptr[(k + 1) * t]
+        parts.append(exclusion_pairs(ptr_k, order, cands.spine, close, t, cands.n_passes))
+    return tuple(np.concatenate(x) for x in zip(*parts, strict=True))
+
+
+def _close_pairs(xy_mm: np.ndarray, min_sep: float) -> np.ndarray:
+    tree = cKDTree(xy_mm)
+    return tree.query_pairs(np.nextafter(min_sep, 0.0), output_type="ndarray").astype(np.int64)
 
 
 def _envelope(
     pos: Positioner, homes: Homes, cat: Catalog, cands: Candidates, min_sep: float, e: float
 ):
     home = homes.home_xy_mm[cands.pass_index, cands.spine]
-    creg, cbnd = candidate_regions(home, cat.xy_mm[cands.target], e)
+    creg, cbnd = candidate_regions(home, cat.xy_of(cands.pass_index, cands.target), e)
     preg, pbnd = parked_regions(homes.home_xy_mm.reshape(-1, 2))
     regions = np.concatenate([creg, preg])
     bounds = np.concatenate([cbnd, pbnd])

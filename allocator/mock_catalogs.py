@@ -21,8 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .catalog import Catalog, inverse_gnomonic_deg
+from .catalog import Catalog
 from .mocks import gaussian_field, points_from_field, power_law_w, thomas_points, uniform_points
+from .sky import Pointing, mm_to_sky
 
 __all__ = [
     "MockCatalog",
@@ -210,15 +211,22 @@ def fourmost_mock(
     return MockCatalog(cat, none, none, numobs.copy())
 
 
-def mock_table(mock: MockCatalog, type_names, plate_scale_mm_per_arcsec, ra0_deg, dec0_deg):
-    """The mock as a survey target table (astropy): TARGETID, RA, DEC (gnomonic about
-    RA_CEN/DEC_CEN, kept in the metadata so ``read_catalog`` projects it back exactly), PRIORITY,
-    NUMOBS (what a survey plans with), CLASS, SPINE_TYPE, and NUMOBS_TRUE (what it turns out to
+def mock_table(
+    mock: MockCatalog, type_names, plate_scale_mm_per_arcsec, ra0_deg, dec0_deg,
+    radial_polynomial_mm=None,
+):  # fmt: skip
+    """The mock as a survey target table (astropy): TARGETID, RA, DEC (``allocator.sky``'s
+    projection about RA_CEN/DEC_CEN, kept in the metadata so ``read_catalog`` projects it back
+    exactly), PRIORITY, NUMOBS (what a survey plans with), CLASS, SPINE_TYPE, and NUMOBS_TRUE
+    (what it turns out to
     need; for Ly-alpha candidates known only after their first observation)."""
     from astropy.table import Table
 
     c = mock.catalog
-    ra, dec = inverse_gnomonic_deg(c.x_mm, c.y_mm, ra0_deg, dec0_deg, plate_scale_mm_per_arcsec)
+    centre = Pointing(float(ra0_deg) % 360.0, float(dec0_deg))
+    ra, dec = mm_to_sky(
+        c.x_mm, c.y_mm, centre, plate_scale_mm_per_arcsec, radial_polynomial_mm or None
+    )
     t = Table(
         {
             "TARGETID": c.targetid,
@@ -231,6 +239,7 @@ def mock_table(mock: MockCatalog, type_names, plate_scale_mm_per_arcsec, ra0_deg
             "NUMOBS_TRUE": mock.desired.astype(np.int32),
         }
     )
+    t["RA"].unit = t["DEC"].unit = "deg"
     t.meta["RA_CEN"] = float(ra0_deg)
     t.meta["DEC_CEN"] = float(dec0_deg)
     t.meta["SOURCE"] = c.source

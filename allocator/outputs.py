@@ -1,4 +1,5 @@
-"""The files of an allocation run, their column schemas declared once, written atomically.
+"""The files of an allocation run, written atomically (their tables and column schemas:
+``allocator.tables``).
 
 Everything goes to a temporary folder beside DIR that is renamed to DIR at the end, so a failure
 leaves no half-written output.
@@ -18,35 +19,34 @@ from pathlib import Path
 import numpy as np
 
 from .pipeline import AllocationRun
+from .tables import (
+    FORMAT_VERSION,
+    SCHEMAS,
+    Col,
+    allocation_tables,
+    design_cards,
+    header_cards,
+    package_version,
+    sky_of,
+    unit_of,
+)
 
 __all__ = [
     "write_allocation",
     "summary_dict",
     "SCHEMAS",
+    "Col",
+    "FORMAT_VERSION",
+    "unit_of",
     "atomic_dir",
     "design_cards",
+    "header_cards",
+    "package_version",
     "allocation_tables",
     "summary_json",
     "remove_path",
     "package_versions",
 ]
-
-SCHEMAS = {
-    "allocation.fits": [
-        "PASS",
-        "SPINE",
-        "SPINE_TYPE",
-        "TARGETID",
-        "X_MM",
-        "Y_MM",
-        "HOME_X_MM",
-        "HOME_Y_MM",
-        "TILT",
-    ],
-    "targets.fits": ["TARGETID", "CLASS", "PRIORITY", "NUMOBS", "NOBS", "X_MM", "Y_MM"],
-    "homes.fits": ["PASS", "SPINE", "SPINE_TYPE", "HOME_X_MM", "HOME_Y_MM", "DISABLED"],
-    "candidates.fits": ["PASS", "SPINE", "TARGETID", "TILT"],
-}
 
 
 def package_versions() -> dict:
@@ -115,83 +115,12 @@ class atomic_dir:
         return False
 
 
-def allocation_tables(run: AllocationRun) -> dict:
-    """The tables of an allocation folder, by file name, as ``write_allocation`` writes them."""
-    from astropy.table import Table
-
-    cands, cat, homes = run.candidates, run.catalog, run.homes
-    ch = run.chosen
-    tnames = np.array(homes.type_names)
-    p, s = cands.pass_index[ch], cands.spine[ch]
-    t = cands.target[ch]
-    home = homes.home_xy_mm[p, s]
-    alloc = Table(
-        {
-            "PASS": (p + 1).astype(np.int16),
-            "SPINE": s.astype(np.int32),
-            "SPINE_TYPE": tnames[homes.spine_type[s]],
-            "TARGETID": cat.targetid[t],
-            "X_MM": cat.x_mm[t],
-            "Y_MM": cat.y_mm[t],
-            "HOME_X_MM": home[:, 0],
-            "HOME_Y_MM": home[:, 1],
-            "TILT": cands.tilt[ch],
-        }
-    )
-    # the tip moves on a sphere of radius L about the pivot: r = L sin(theta)
-    alloc["TILT_DEG"] = np.degrees(
-        np.arcsin(
-            np.minimum(
-                cands.tilt[ch] * run.positioner.patrol_radius_mm / run.positioner.spine_length_mm,
-                1.0,
-            )
-        )
-    )
-    targets = Table(
-        {
-            "TARGETID": cat.targetid,
-            "CLASS": cat.cls,
-            "PRIORITY": cat.priority,
-            "NUMOBS": cat.numobs.astype(np.int32),
-            "NOBS": run.result.nobs.astype(np.int32),
-            "X_MM": cat.x_mm,
-            "Y_MM": cat.y_mm,
-        }
-    )
-    targets["SPINE_TYPE"] = tnames[cat.target_type]
-    n_s, n_p = homes.n_spines, homes.n_passes
-    homes_t = Table(
-        {
-            "PASS": np.repeat(np.arange(1, n_p + 1), n_s).astype(np.int16),
-            "SPINE": np.tile(np.arange(n_s), n_p).astype(np.int32),
-            "SPINE_TYPE": np.tile(tnames[homes.spine_type], n_p),
-            "HOME_X_MM": homes.home_xy_mm[:, :, 0].ravel(),
-            "HOME_Y_MM": homes.home_xy_mm[:, :, 1].ravel(),
-            "DISABLED": np.tile(homes.disabled, n_p),
-        }
-    )
-    cand_t = Table(
-        {
-            "PASS": (cands.pass_index + 1).astype(np.int16),
-            "SPINE": cands.spine.astype(np.int32),
-            "TARGETID": cat.targetid[cands.target],
-            "TILT": cands.tilt,
-        }
-    )
-    cand_t["WEIGHT"] = cands.weight
-    return {
-        "allocation.fits": alloc,
-        "targets.fits": targets,
-        "homes.fits": homes_t,
-        "candidates.fits": cand_t,
-    }
-
-
 def summary_dict(run: AllocationRun) -> dict:
     cfg, pos, conf = run.config, run.positioner, run.conflicts
     r = run.result
     return {
         "command": "allocate",
+        "format_version": FORMAT_VERSION,
         "parameters": {
             "geometry": cfg.geometry,
             "catalog": cfg.catalog,
@@ -206,6 +135,10 @@ def summary_dict(run: AllocationRun) -> dict:
             "exact": cfg.exact,
             "disabled": sorted(int(i) for i in np.flatnonzero(run.homes.disabled)),
             "exclusion_reading": cfg.exclusion_reading,
+            "priority": cfg.priority,
+            "ra_cen_deg": cfg.ra_cen_deg,
+            "dec_cen_deg": cfg.dec_cen_deg,
+            "tiles": cfg.tiles,
             "merit": cfg.merit.to_dict(),
         },
         "positioner": pos.to_dict(),
@@ -235,23 +168,18 @@ def summary_dict(run: AllocationRun) -> dict:
         },
         "timings_s": run.timings_s,
         "strategy": run.strategy,
+        "priority_levels": run.priority_levels,
+        "notes": list(run.notes),
+        "sky": sky_of(run),
         "resources_estimated": None if run.resources is None else run.resources.to_dict(),
         "versions": package_versions(),
     }
-
-
-def design_cards(name: str | None, digest: str | None) -> dict:
-    """FITS header cards naming the design a file was made with (``DESIGN``) and the SHA-256
-    of its file (``DESIGNSH``)."""
-    return {"DESIGN": str(name or "")[:68], "DESIGNSH": str(digest or "")}
 
 
 def write_allocation(run: AllocationRun, out_dir: str | Path) -> Path:
     """Write every output of ``run`` into ``out_dir`` atomically; returns the folder."""
     with atomic_dir(out_dir) as tmp:
         for name, table in allocation_tables(run).items():
-            assert table.colnames[: len(SCHEMAS[name])] == SCHEMAS[name], name
-            table.meta.update(design_cards(run.positioner.name, run.positioner.digest))
             table.write(tmp / name, format="fits")
         real = run.conflicts.b < run.candidates.n
         np.savez_compressed(

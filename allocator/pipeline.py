@@ -10,7 +10,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .anneal import AnnealResult, AnnealSettings, anneal, make_problem
-from .bounds import exact_optimum, group_max_flow_bound, lp_bound, max_flow_bound
+from .bounds import (
+    exact_optimum,
+    group_max_flow_bound,
+    lexicographic_optimum,
+    lp_bound,
+    max_flow_bound,
+)
 from .candidates import Candidates, build_candidates
 from .catalog import Catalog, poisson_catalog, read_catalog
 from .conflicts import Conflicts, build_conflicts
@@ -19,7 +25,9 @@ from .merit import MeritModel
 from .mock_catalogs import desi_mock, fourmost_mock
 from .params import DEFAULT_SEED, ParameterError, check_fields, param
 from .positioner import DITHERS, EXCLUSION_READINGS, TYPE_LAYOUTS, Positioner, load_positioner
+from .priority import PRIORITY_RULES, anneal_strict, priority_levels
 from .resources import MAX_FIELD_DEG, ResourceEstimate, check_memory, estimate_allocation
+from .sky import Pointing, read_tiles
 from .strategy import run_survey
 from .yields import yield_table
 
@@ -45,7 +53,8 @@ class AllocationConfig:
     geometry: str = param("desi-echidna", "design name or TOML file (echidna-sim presets)")
     catalog: str = param("poisson", "poisson, desi-mock, 4most-high, 4most-low, or a "
                          "FITS/ECSV/CSV catalogue")  # fmt: skip
-    field_deg: float | None = param(None, "side of the square field (default: the design's)",
+    field_deg: float | None = param(None, "field size: a square field's side, a circle's diameter "
+                                    "(default: the design's)",
                                     unit="deg", gt=0, le=MAX_FIELD_DEG)  # fmt: skip
     passes: int | None = param(None, "passes (default: the design's)", ge=1, le=100)
     seed: int = param(DEFAULT_SEED, "random seed", ge=0, le=2**63 - 1)
@@ -65,10 +74,30 @@ class AllocationConfig:
                                choices=DITHERS)  # fmt: skip
     type_layout: str | None = param(None, "how spine types share the lattice (default: the "
                                     "design's)", choices=TYPE_LAYOUTS)  # fmt: skip
+    priority: str = param("weight", "PRIORITY as the paper's weight factor, or strict: a higher "
+                          "PRIORITY always wins, SUBPRIORITY breaks ties",
+                          choices=PRIORITY_RULES)  # fmt: skip
+    ra_cen_deg: float | None = param(None, "field centre RA (default: the tiles file's, the "
+                                     "catalogue header's, or the targets' mean)", unit="deg",
+                                     ge=-360, le=360, flag="--ra-cen")  # fmt: skip
+    dec_cen_deg: float | None = param(None, "field centre Dec (with --ra-cen)", unit="deg",
+                                      ge=-90, le=90, flag="--dec-cen")  # fmt: skip
+    tiles: str | None = param(
+        None,
+        "tiles file (TILEID, RA, DEC, PASS, optional PA): one "
+        "pointing per pass; sets the passes and replaces the dither",
+    )
     lp: bool | None = None  # None: when the field is small enough
 
     def __post_init__(self):
         check_fields(self)
+        if (self.ra_cen_deg is None) != (self.dec_cen_deg is None):
+            raise ParameterError("ra_cen_deg", text="{name} and the field centre's Dec go "
+                                 "together: give both or neither")  # fmt: skip
+
+    @property
+    def centre(self) -> tuple[float, float] | None:
+        return None if self.ra_cen_deg is None else (self.ra_cen_deg, self.dec_cen_deg)
 
 
 @dataclass
@@ -85,6 +114,10 @@ class AllocationRun:
     timings_s: dict
     strategy: list | None = None  # the survey's stages, for mock catalogues with outcomes
     resources: ResourceEstimate | None = None  # the estimate checked before building
+    # the sky frame, when the catalogue is on the sky: centre, projection, its source, tiles
+    sky: dict | None = None
+    notes: tuple[str, ...] = ()  # one-line notices for the user, also in summary.json
+    priority_levels: list | None = None  # the strict rule's record per PRIORITY level
 
     @property
     def chosen(self) -> np.ndarray:
@@ -103,7 +136,32 @@ def resolve_positioner(cfg: AllocationConfig) -> Positioner:
         )
         if v is not None
     }
+    if cfg.tiles is not None:  # the pointings move the sky instead of the homes
+        if cfg.dither not in (None, "none"):
+            raise ParameterError("dither", "cannot be used with a tiles file (its pointings "
+                                 "are the dither)")  # fmt: skip
+        changes["dither"] = "none"
     return dataclasses.replace(pos, **changes) if changes else pos
+
+
+def resolve_tiles(cfg: AllocationConfig) -> tuple[Pointing, ...] | None:
+    """The pointings of ``cfg.tiles``, checked against the catalogue and ``passes``."""
+    if cfg.tiles is None:
+        return None
+    if cfg.catalog == "poisson" or cfg.catalog in MOCK_CATALOGS:
+        raise ParameterError("tiles", "needs a catalogue on the sky (RA/DEC), not "
+                             f"{cfg.catalog!r}")  # fmt: skip
+    tiles = read_tiles(cfg.tiles)
+    if cfg.passes is not None and cfg.passes != len(tiles):
+        raise ParameterError("passes", f"is {cfg.passes} but the tiles file {cfg.tiles} has "
+                             f"{len(tiles)} pointings (one per pass)")  # fmt: skip
+    return tiles
+
+
+def _passes(cfg: AllocationConfig, pos: Positioner, tiles) -> int:
+    if tiles is not None:
+        return len(tiles)
+    return pos.passes if cfg.passes is None else cfg.passes
 
 
 def _estimate(cfg: AllocationConfig, pos: Positioner, homes: Homes, n_targets: int):
@@ -131,7 +189,7 @@ def estimate_resources(cfg: AllocationConfig, n_targets: int | None = None) -> R
     (else: a Poisson field's, or the mock's) counts the catalogue."""
     pos = resolve_positioner(cfg)
     field_deg = pos.field_deg if cfg.field_deg is None else cfg.field_deg
-    passes = pos.passes if cfg.passes is None else cfg.passes
+    passes = _passes(cfg, pos, resolve_tiles(cfg))
     homes = build_homes(pos, field_deg, passes, np.random.default_rng(0), list(cfg.disabled))
     if n_targets is None:
         if cfg.catalog in MOCK_CATALOGS:
@@ -142,23 +200,39 @@ def estimate_resources(cfg: AllocationConfig, n_targets: int | None = None) -> R
 
 
 def run_allocation(
-    cfg: AllocationConfig, progress: bool = False, max_memory_gb: float | None = None
+    cfg: AllocationConfig,
+    progress: bool = False,
+    max_memory_gb: float | None = None,
+    catalog_table=None,
 ) -> AllocationRun:
     """Run the whole allocation for ``cfg``.  Before the candidates and conflicts are built, their
     memory is estimated (``allocator.resources``) and checked against ``max_memory_gb`` (default:
-    the memory available), with a one-line ``InputError`` above it."""
+    the memory available), with a one-line ``InputError`` above it.  ``catalog_table`` (an
+    astropy Table) is the catalogue instead of ``cfg.catalog``, which then only labels it."""
     timings = {}
     t = time.perf_counter()
     pos = resolve_positioner(cfg)
     field_deg = pos.field_deg if cfg.field_deg is None else cfg.field_deg
-    passes = pos.passes if cfg.passes is None else cfg.passes
+    tiles = None if catalog_table is not None and cfg.tiles is None else resolve_tiles(cfg)
+    passes = _passes(cfg, pos, tiles)
     rng = np.random.default_rng(cfg.seed)
     homes = build_homes(pos, field_deg, passes, rng, disabled=list(cfg.disabled))
-    if cfg.catalog in MOCK_CATALOGS:
+    if catalog_table is None and cfg.catalog in MOCK_CATALOGS:
+        if cfg.priority == "strict" or cfg.centre is not None:
+            name = "priority" if cfg.priority == "strict" else "ra_cen_deg"
+            raise ParameterError(name, f"applies to catalogue files and tables, not {cfg.catalog}")
         return _run_mock(cfg, pos, homes, timings, t, max_memory_gb)
-    cat = (
-        poisson_catalog(homes, rng) if cfg.catalog == "poisson" else read_catalog(cfg.catalog, pos)
-    )
+    if catalog_table is None and cfg.catalog == "poisson":
+        if cfg.centre is not None:
+            raise ParameterError("ra_cen_deg", "applies to catalogues on the sky, not poisson")
+        cat = poisson_catalog(homes, rng)
+    else:
+        source = cfg.catalog if catalog_table is None else catalog_table
+        cat = read_catalog(source, pos, centre=cfg.centre, tiles=tiles)
+    notes = list(cat.notes)
+    if cat.subpriority is not None and cfg.priority == "weight":
+        notes.append("SUBPRIORITY is not used by --priority weight (the paper's merit); "
+                     "--priority strict breaks ties with it")  # fmt: skip
     timings["catalogue"] = time.perf_counter() - t
     estimate = _estimate(cfg, pos, homes, cat.n_targets)
     check_memory(estimate, max_memory_gb)
@@ -175,16 +249,24 @@ def run_allocation(
         pos.move_error_fraction,
     )
     timings["conflicts"] = time.perf_counter() - t
-    prob = make_problem(cands, conf, cat.numobs, homes.disabled, cfg.merit)
-    result = anneal(prob, cfg.anneal, cfg.seed, progress=progress)
+    levels = None
+    if cfg.priority == "strict":
+        result, levels = anneal_strict(
+            cands, conf, cat, homes.disabled, cfg.merit, cfg.anneal, cfg.seed, progress
+        )
+    else:
+        prob = make_problem(cands, conf, cat.numobs, homes.disabled, cfg.merit)
+        result = anneal(prob, cfg.anneal, cfg.seed, progress=progress)
     timings["anneal"] = result.seconds
     yields = _yields(homes, cat, cands, result)
     t = time.perf_counter()
     bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
     timings["bounds"] = time.perf_counter() - t
+    sky = None if cat.sky is None else cat.sky.to_dict()
     return AllocationRun(
-        cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, None, estimate
-    )
+        cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, None, estimate, sky,
+        tuple(notes), levels,
+    )  # fmt: skip
 
 
 def make_mock(name: str, pos: Positioner, homes: Homes, seed: int):
@@ -249,7 +331,7 @@ def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult)
         ]
     )
     alloc = np.bincount(homes.spine_type[cands.spine[chosen]], minlength=n_types)
-    return yield_table(
+    table = yield_table(
         cat.cls,
         cat.numobs,
         result.nobs,
@@ -259,6 +341,19 @@ def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult)
         fibres,
         alloc,
     )
+    values, level = priority_levels(cat.priority)
+    if values.size > 1:  # what each PRIORITY got: the strict rule's objective, level by level
+        made = np.minimum(result.nobs, cat.numobs)
+        table["by_priority"] = {
+            f"{v:g}": {
+                "targets": int(np.count_nonzero(level == k)),
+                "observations_desired": int(cat.numobs[level == k].sum()),
+                "observations_made": int(made[level == k].sum()),
+                "targets_complete": int(np.count_nonzero((made >= cat.numobs) & (level == k))),
+            }
+            for k, v in enumerate(values)
+        }
+    return table
 
 
 def _bounds(cfg, cands, conf, cat, yields, type_names) -> dict:
@@ -306,4 +401,9 @@ def _bounds(cfg, cands, conf, cat, yields, type_names) -> dict:
             100.0 * (ex["observations"] - made) / ex["observations"] if ex["observations"] else 0.0
         )
         out["exact"] = ex
+        if cfg.priority == "strict":
+            values, level = priority_levels(cat.priority)
+            lex = lexicographic_optimum(cands, conf, cat.numobs, level, cfg.exact_time_limit_s)
+            lex["priority"] = [float(v) for v in values]
+            out["exact_by_priority"] = lex
     return out

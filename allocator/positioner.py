@@ -20,13 +20,16 @@ from importlib import resources
 from pathlib import Path
 
 from .errors import InputError
+from .focal_plane import FIDUCIAL, FIELD_SHAPES, HOMES_FORMATS
 from .params import check_fields, param, read_section
+from .sky import check_polynomial
 
 __all__ = ["Positioner", "SpineType", "load_positioner", "preset_names", "EXCLUSION_READINGS"]
 
 KINDS = ("spine", "thetaphi")
 DITHERS = ("none", "r2", "random")
 TYPE_LAYOUTS = ("sublattice", "stripes", "random")
+LATTICE_CENTRES = ("spine", "triangle")  # a spine at the field centre, or a triangle's centroid
 # How the paper's 'exclusion radius' r turns into the minimum separation of two targets allocated in
 # one pass: 'separation' reads it as the allowed distance between targets (min separation r: a
 # circle of radius r around an allocated target that no other allocated target may enter);
@@ -37,16 +40,22 @@ EXCLUSION_READINGS = ("separation", "radius")
 
 @dataclass(frozen=True)
 class SpineType:
-    """A kind of spine (e.g. 4MOST LR or HR) and its share of the lattice."""
+    """A kind of spine (e.g. 4MOST LR or HR), its share of the lattice and, with class rules,
+    the target CLASS values it may observe (``classes``; () : no rule)."""
 
     name: str
     weight: float
+    classes: tuple[str, ...] = ()
 
     def __post_init__(self):
         if not self.name or not self.name.isidentifier() or not self.name.isascii():
             raise InputError(f"spine type name {self.name!r} must be a plain identifier")
+        if self.name == FIDUCIAL:
+            raise InputError(f"spine type name {FIDUCIAL!r} is reserved for fiducials")
         if not (self.weight > 0 and math.isfinite(self.weight)):
             raise InputError(f"spine type {self.name}: weight must be positive, got {self.weight}")
+        if any(not (isinstance(c, str) and c.strip() and c.isascii()) for c in self.classes):
+            raise InputError(f"spine type {self.name}: classes must be plain non-empty strings")
 
 
 @dataclass(frozen=True)
@@ -65,8 +74,21 @@ class Positioner:
     move_error_fraction : maximum positioning error as a fraction of the requested move (e).
     dither : scheme that offsets the homes between passes ("none", "r2", "random").
     type_layout : how spine types share the lattice ("sublattice" or "random").
-    spine_types : the spine types with their relative numbers.
+    spine_types : the spine types with their relative numbers and, optionally, class rules
+        (the CLASS values each type may observe; all types or none have them).
     disabled : spine indices that stay parked, observe nothing and are obstacles.
+    field_shape : where Poisson targets are drawn and a generated lattice is laid: "square"
+        (side field_deg), "circle" (radius field_radius_mm, else half of field_deg) or "hull"
+        (the convex hull of the homes).
+    lattice_centre : a generated lattice's point at the field centre ("spine"), or the centroid
+        of a triangle of spines ("triangle": three-fold symmetric, circle counts in threes).
+    homes : a homes table (FITS, ECSV or CSV, beside the design file) instead of a generated
+        lattice (``allocator.focal_plane``); pitch_mm then sets only the dither's cell.
+    reach_inner_mm : a theta-phi robot's inner reach |beta - alpha|: targets nearer its home
+        are out of reach (the reach is the annulus reach_inner_mm .. patrol_radius_mm, where
+        patrol_radius_mm = alpha + beta); 0, the default, is the full disc.
+    fiducial_exclusion_mm : no target nearer a fiducial of the homes table than this is
+        allocated (default exclusion_mm).
     """
 
     name: str
@@ -80,18 +102,33 @@ class Positioner:
     body_clearance_mm: float = param(0.0, "extra clearance between spine bodies", unit="mm",
                                      ge=0)  # fmt: skip
     passes: int = param(1, "passes of a field (default of --passes)", ge=1, le=100)
-    field_deg: float = param(1.0, "side of the square field (default of --field-deg)",
-                             unit="deg", gt=0)  # fmt: skip
+    field_deg: float = param(1.0, "side of the square field, or the circle's diameter (default "
+                             "of --field-deg)", unit="deg", gt=0)  # fmt: skip
     move_error_fraction: float = param(0.25, "the envelopes' maximum move error, a fraction of "
                                        "the move", gt=0, lt=1)  # fmt: skip
     dither: str = param("r2", "home dither between passes", choices=DITHERS)
     type_layout: str = param("sublattice", "how spine types share the lattice",
                              choices=TYPE_LAYOUTS)  # fmt: skip
+    field_shape: str = param("square", "the field's shape", choices=FIELD_SHAPES)
+    field_radius_mm: float | None = param(None, "radius of a circular field (default: half of "
+                                          "field_deg)", unit="mm", gt=0)  # fmt: skip
+    lattice_centre: str = param("spine", "what a generated lattice puts at the field centre",
+                                choices=LATTICE_CENTRES)  # fmt: skip
+    homes: str | None = param(None, "homes table beside the design file (FITS, ECSV or CSV)")
+    reach_inner_mm: float = param(0.0, "inner reach of a theta-phi robot, |beta - alpha|",
+                                  unit="mm", ge=0)  # fmt: skip
+    fiducial_exclusion_mm: float | None = param(None, "no target nearer a fiducial (default: "
+                                                "exclusion_mm)", unit="mm", gt=0)  # fmt: skip
     description: str = ""
     spine_types: tuple[SpineType, ...] = field(default=(SpineType("ALL", 1.0),))
     disabled: tuple[int, ...] = ()
-    digest: str = ""  # SHA-256 of the design file's bytes ("" when built from a dict)
+    # r_mm = sum_k c_k theta_deg**k (k = 1..n), the focal plane's radius against field angle;
+    # () : the ideal gnomonic projection at plate_scale_mm_per_arcsec (allocator.sky)
+    radial_polynomial_mm: tuple[float, ...] = ()
+    digest: str = ""  # SHA-256 of the design file's bytes and its homes table's
     source: str = ""  # "preset NAME" for a shipped design, else the file's absolute path
+    homes_data: bytes = field(default=b"", compare=False, repr=False)  # the homes table's bytes
+    homes_source: str = ""  # where the homes table was read ("designs/FILE" for a shipped one)
 
     def __post_init__(self):
         where = f"positioner {self.name!r}"
@@ -108,7 +145,12 @@ class Positioner:
         names = [t.name for t in self.spine_types]
         if len(set(names)) != len(names):
             raise InputError(f"{where}: spine type names must be unique, got {names}")
-        if self.type_layout in ("sublattice", "stripes") and len(self.spine_types) > 1:
+        self._check_focal_plane(where)
+        if (
+            self.homes is None
+            and self.type_layout in ("sublattice", "stripes")
+            and len(self.spine_types) > 1
+        ):
             weights = sorted(t.weight for t in self.spine_types)
             if len(weights) != 2 or weights[1] != 2 * weights[0]:
                 raise InputError(
@@ -117,6 +159,33 @@ class Positioner:
                 )
         if any((not isinstance(i, int)) or i < 0 for i in self.disabled):
             raise InputError(f"{where}: disabled must list non-negative spine indices")
+        if self.radial_polynomial_mm:
+            check_polynomial(self.radial_polynomial_mm, f"{where}: radial_polynomial_mm")
+
+    def _check_focal_plane(self, where: str) -> None:
+        if self.reach_inner_mm >= self.patrol_radius_mm:
+            raise InputError(f"{where}: reach_inner_mm must be smaller than patrol_radius_mm")
+        if self.reach_inner_mm > 0 and self.is_spine:
+            raise InputError(f"{where}: reach_inner_mm is a theta-phi robot's (kind = "
+                             "'thetaphi'); a tilting spine reaches its home")  # fmt: skip
+        if self.field_radius_mm is not None and self.field_shape != "circle":
+            raise InputError(f"{where}: field_radius_mm needs field_shape = 'circle'")
+        if self.homes is not None and Path(self.homes).suffix.lower() not in HOMES_FORMATS:
+            raise InputError(f"{where}: homes {self.homes!r} must be a .fits, .ecsv or .csv file")
+        ruled = [bool(t.classes) for t in self.spine_types]
+        if any(ruled) and not all(ruled):
+            raise InputError(f"{where}: class rules: every spine type needs classes, or none")
+
+    @property
+    def has_class_rules(self) -> bool:
+        """True when the spine types say which target classes they may observe."""
+        return bool(self.spine_types[0].classes)
+
+    @property
+    def fiducial_radius_mm(self) -> float:
+        """No target nearer a fiducial than this is allocated."""
+        e = self.fiducial_exclusion_mm
+        return self.exclusion_mm if e is None else e
 
     @property
     def is_spine(self) -> bool:
@@ -138,13 +207,17 @@ class Positioner:
         return field_deg * 3600.0 * self.plate_scale_mm_per_arcsec
 
     def to_dict(self) -> dict:
-        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k != "spine_types"}
-        out["spine_types"] = [{"name": t.name, "weight": t.weight} for t in self.spine_types]
+        skip = ("spine_types", "homes_data")
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__ if k not in skip}
+        out["spine_types"] = [{"name": t.name, "weight": t.weight}
+                              | ({"classes": list(t.classes)} if t.classes else {})
+                              for t in self.spine_types]  # fmt: skip
         out["disabled"] = list(self.disabled)
         return out
 
 
-_KEYS = set(Positioner.__dataclass_fields__) - {"name", "digest", "source"}
+_KEYS = set(Positioner.__dataclass_fields__) - {"name", "digest", "source", "homes_data",
+                                                  "homes_source"}  # fmt: skip
 _REQUIRED = [  # the keys every design gives: the fields without a default
     f.name
     for f in dataclasses.fields(Positioner)
@@ -153,9 +226,10 @@ _REQUIRED = [  # the keys every design gives: the fields without a default
 DESIGNS = "allocator.designs"  # the package holding the shipped design files
 # Where each positioner key lives in a design file.
 LATTICE_KEYS = ("pitch_mm", "patrol_radius_mm", "plate_scale_mm_per_arcsec", "field_deg",
-                "dither", "type_layout", "spine_types")  # fmt: skip
+                "dither", "type_layout", "spine_types", "radial_polynomial_mm", "homes",
+                "field_shape", "field_radius_mm", "lattice_centre", "reach_inner_mm")  # fmt: skip
 ALLOCATOR_KEYS = ("exclusion_mm", "body_clearance_mm", "passes", "move_error_fraction",
-                  "disabled")  # fmt: skip
+                  "disabled", "fiducial_exclusion_mm")  # fmt: skip
 DESIGN_SECTIONS = ("lattice", "allocator", "spine", "drive", "optics")
 
 
@@ -180,7 +254,27 @@ def load_positioner(name_or_path: str | Path) -> Positioner:
     flat = positioner_keys(raw, source) if is_design(raw) else raw
     pos = positioner_from_dict(flat, name=name, source=source)
     where = source if source.startswith("preset ") else str(Path(source).resolve())
-    return dataclasses.replace(pos, digest=hashlib.sha256(text.encode()).hexdigest(), source=where)
+    digest = hashlib.sha256(text.encode())
+    homes = {}
+    if pos.homes is not None:  # the homes table is part of the design: its bytes count too
+        data, homes_source = _read_homes(pos.homes, source)
+        digest.update(data)
+        homes = {"homes_data": data, "homes_source": homes_source}
+    return dataclasses.replace(pos, digest=digest.hexdigest(), source=where, **homes)
+
+
+def _read_homes(homes: str, source: str) -> tuple[bytes, str]:
+    """The bytes of a design's homes table (beside the design file) and where they were read."""
+    if source.startswith("preset "):  # a shipped design: the table is package data beside it
+        if Path(homes).name != homes:
+            raise InputError(f"{source}: homes {homes!r} must be a file name beside the design")
+        path, shown = resources.files(DESIGNS) / homes, f"designs/{homes}"
+    else:
+        path = Path(source).parent / homes
+        shown = str(path)
+    if not path.is_file():
+        raise InputError(f"{source}: homes table {shown} not found")
+    return path.read_bytes(), shown
 
 
 def is_design(raw: dict) -> bool:
@@ -219,15 +313,24 @@ def positioner_from_dict(raw: dict, name: str, source: str = "<dict>") -> Positi
             if not isinstance(types, list) or not all(isinstance(t, dict) for t in types):
                 raise InputError("spine_types must be an array of tables")
             for t in types:
-                extra = set(t) - {"name", "weight"}
+                extra = set(t) - {"name", "weight", "classes"}
                 if extra:
                     raise InputError(f"spine_types: unknown key(s) {', '.join(sorted(extra))}")
             for t in types:
                 w = t.get("weight", 1.0)
                 if isinstance(w, bool) or not isinstance(w, int | float):
                     raise InputError(f"spine_types: weight must be a number, got {w!r}")
+                c = t.get("classes", [])
+                if not isinstance(c, list) or not all(isinstance(x, str) for x in c):
+                    raise InputError(f"spine_types: classes must be an array of strings, got {c!r}")
             kwargs["spine_types"] = tuple(
-                SpineType(str(t.get("name", "")), float(t.get("weight", 1.0))) for t in types
+                SpineType(str(t.get("name", "")), float(t.get("weight", 1.0)),
+                          tuple(t.get("classes", [])))
+                for t in types
+            )  # fmt: skip
+        if "radial_polynomial_mm" in kwargs:
+            kwargs["radial_polynomial_mm"] = check_polynomial(
+                kwargs["radial_polynomial_mm"], "radial_polynomial_mm"
             )
         if "disabled" in kwargs:
             if not isinstance(kwargs["disabled"], list) or any(

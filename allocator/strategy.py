@@ -62,6 +62,7 @@ def _subset(cat: Catalog, sel: np.ndarray, numobs: np.ndarray) -> Catalog:
         numobs=numobs[sel].astype(np.int32),
         cls=cat.cls[sel],
         target_type=cat.target_type[sel],
+        allowed_types=None if cat.allowed_types is None else cat.allowed_types[sel],
     )
 
 

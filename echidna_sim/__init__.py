@@ -5,13 +5,18 @@ the MuJoCo spine model and stick-slip drive (``spine_model``, ``field``, ``steps
 positioning with metrology (``golf``, ``calibration``), the fast move model (``fast_model``), the
 optics losses of tilting (``frd``, ``aperture``, ``optics``, ``losses``) and the ``echidna-sim``
 command.  Names are imported on first use, so ``import echidna_sim`` stays
-light (MuJoCo loads only when a physics name is used).
+light (MuJoCo loads only when a physics name is used).  ``allocate``, ``position``, ``check``
+and ``losses`` are the Python API for notebooks (``echidna_sim.api``).
 """
 
 from importlib import import_module
 
 __all__ = [
     "main",
+    "allocate",
+    "position",
+    "check",
+    "losses",
     "Design",
     "load_design",
     "SimulationError",
@@ -34,6 +39,10 @@ __all__ = [
 ]
 
 _WHERE = {
+    "allocate": "api",
+    "position": "api",
+    "check": "api",
+    "losses": "api",
     "Design": "design",
     "load_design": "design",
     "SimulationError": "errors",

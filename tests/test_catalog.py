@@ -4,7 +4,7 @@ from astropy.table import Table
 from astropy.wcs import WCS
 
 from allocator import InputError, build_homes, load_positioner, poisson_catalog, read_catalog
-from allocator.catalog import gnomonic_mm
+from allocator.sky import Pointing, sky_to_mm
 
 
 def test_poisson_numbers_match_fibres_per_type():
@@ -23,7 +23,7 @@ def test_gnomonic_against_astropy_wcs():
     ra0, dec0 = 150.0, -30.0
     ra = ra0 + rng.uniform(-2, 2, 200)
     dec = dec0 + rng.uniform(-2, 2, 200)
-    x, y = gnomonic_mm(ra, dec, ra0, dec0, 0.06)
+    x, y = sky_to_mm(ra, dec, Pointing(ra0, dec0), 0.06)
     w = WCS(naxis=2)
     w.wcs.ctype = ["RA---TAN", "DEC--TAN"]
     w.wcs.crval = [ra0, dec0]

@@ -40,12 +40,17 @@ def test_outputs_and_columns(out_dirs):
     a, _ = out_dirs
     for name, cols in SCHEMAS.items():
         t = Table.read(a / name)
-        assert t.colnames[: len(cols)] == cols, name
+        assert t.colnames == [c.name for c in cols if c.name in t.colnames], name
+        assert all(c.name in t.colnames for c in cols if not c.optional), name
     alloc = Table.read(a / "allocation.fits")
     targets = Table.read(a / "targets.fits")
-    assert len(alloc) == targets["NOBS"].sum() > 0
+    homes = Table.read(a / "homes.fits")
+    assert len(alloc) == len(homes)  # every fibre of every pass, assigned or not
+    assigned = np.asarray(alloc["ASSIGNED"])
+    assert np.array_equal(np.ma.getmaskarray(alloc["TARGETID"]), ~assigned)
+    assert assigned.sum() == targets["NOBS"].sum() > 0
     assert set(alloc["PASS"]) <= {1, 2}
-    assert np.all(alloc["TILT"] <= 1)
+    assert np.all(alloc["TILT"][assigned] <= 1)
     conf = np.load(a / "conflicts.npz")
     assert conf["a"].size == conf["b"].size > 0 and np.all(conf["a"] < conf["b"])
     s = json.loads((a / "summary.json").read_text())
@@ -63,7 +68,7 @@ def test_outputs_and_columns(out_dirs):
     assert s["constraints"]["min_target_separation_mm"] == 0.625
     assert s["constraints"]["envelopes"]["error_fraction"] == 0.25
     y = s["yields"]["total"]
-    assert y["target_yield_pct"] == pytest.approx(100 * len(alloc) / len(targets))
+    assert y["target_yield_pct"] == pytest.approx(100 * assigned.sum() / len(targets))
 
 
 def test_same_seed_same_bytes(out_dirs):

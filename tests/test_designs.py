@@ -24,7 +24,8 @@ TINY = ["--field-deg", "0.2", "--passes", "1", "--trials-per-sp", "1e3", "--no-p
 
 def test_every_design_loads_with_the_sections_it_needs():
     assert set(design_names()) == {"desi-echidna", "4most-echidna", "4most-aesop",
-                                   "desi-thetaphi", "despec-mohawk", "fmos"}  # fmt: skip
+                                   "4most-aesop-circle", "desi-thetaphi", "despec-mohawk", "fmos",
+                                   "sdss-v-wok"}  # fmt: skip
     for name in design_names():
         d = load_design(name)
         assert d.positioner.name == name and len(d.digest) == 64 and not d.legacy

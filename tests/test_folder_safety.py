@@ -277,6 +277,15 @@ def _set(col, row, value):
     return edit
 
 
+def _set_assigned(col, value):
+    """Set ``col`` of allocation.fits's first assigned fibre (the file lists every fibre)."""
+
+    def edit(t):
+        _set(col, int(np.argmax(np.asarray(t["ASSIGNED"]))), value)(t)
+
+    return edit
+
+
 def test_allocate_huge_field_is_one_line(tmp_path, capsys):
     for field in ("1e9", "25", "200"):
         rc, _, err = _cli(["allocate", "--geometry", "desi-echidna", "--catalog", "poisson",
@@ -338,7 +347,7 @@ def _alloc_copy(alloc_dir, tmp_path):
 @pytest.mark.parametrize(
     "fname, edit, column",
     [
-        ("allocation.fits", _set("X_MM", 0, np.nan), "X_MM"),
+        ("allocation.fits", _set_assigned("X_MM", np.nan), "X_MM"),
         ("allocation.fits", _set("HOME_X_MM", 0, np.inf), "HOME_X_MM"),
         ("allocation.fits", _set("SPINE", 0, 99999), "SPINE"),
         ("homes.fits", lambda t: t[:10], "rows"),
@@ -536,7 +545,7 @@ def _npz_pop(key):
 # artifact -> fault -> (how to edit, what the one error line must name besides the file)
 CONTENT_FAULTS = {
     "allocation.fits": {
-        "nan": (_col("X_MM", np.nan), "X_MM"),
+        "nan": (("fits", _set_assigned("X_MM", np.nan)), "X_MM"),
         "inf": (_col("TILT", np.inf), "TILT"),
         "dtype": (_dtype("SPINE", float), "SPINE"),
         "missing": (_drop("TARGETID"), "TARGETID"),

@@ -54,6 +54,7 @@ def test_losses_command_writes_its_files_and_they_agree(allocated, tmp_path, cap
     t = Table.read(out / "losses.fits")
     assert t.colnames == COLUMNS
     a = Table.read(alloc / "allocation.fits")
+    a = a[a["ASSIGNED"]]  # the file lists every fibre; losses, the assigned ones
     assert len(t) == len(a) and np.array_equal(t["TARGETID"], a["TARGETID"])
     assert np.allclose(t["TILT"], a["TILT"])
     rep = json.loads((out / "losses.json").read_text())
@@ -103,6 +104,7 @@ def test_losses_use_the_physical_final_tips(allocated, tmp_path):
     for row in phys:
         assert row["OFFSET_UM"] == pytest.approx(errors[int(row["SPINE"])], abs=1e-6)
     a = Table.read(alloc / "allocation.fits")
+    a = a[a["ASSIGNED"]]
     key = {(int(r["PASS"]), int(r["SPINE"])): float(r["TILT_DEG"]) for r in a}
     # final tips within tens of um of the targets: the tilt angle barely changes
     for row in phys:

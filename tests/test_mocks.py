@@ -175,6 +175,7 @@ def test_allocate_and_mock_commands(tmp_path, capsys):
     assert [st["passes_kept"] for st in s["strategy"]] == [[1, 1], [2, 5]]
     t = Table.read(out / "targets.fits")
     a = Table.read(out / "allocation.fits")
+    a = a[a["ASSIGNED"]]
     assert int(t["NUMOBS"].sum()) == s["yields"]["total"]["observations_desired"]
     nobs = np.bincount(np.searchsorted(t["TARGETID"], a["TARGETID"]), minlength=len(t))
     assert np.array_equal(nobs, t["NOBS"])

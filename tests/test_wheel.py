@@ -51,6 +51,10 @@ def test_the_wheel_installs_and_runs_outside_the_checkout(tmp_path):
         "from echidna_sim.physics.spine_model import spine_spec\n"
         "d = load_design('desi-echidna')\n"
         "spine_spec(d.spine).compile()\n"
+        "import numpy as np\n"
+        "from allocator import build_homes, load_positioner\n"
+        "wok = load_positioner('sdss-v-wok')  # its homes table is package data too\n"
+        "assert build_homes(wok, 3.0, 1, np.random.default_rng(0)).n_spines == 501\n"
         "print(json.dumps({'pkg': echidna_sim.__file__, 'alloc': allocator.__file__,\n"
         "  'models': str(models_dir()), 'designs': str(designs_dir()), 'path': sys.path}))"
     )], outside, env)  # fmt: skip

@@ -18,9 +18,15 @@ raises ``InputError`` with one line naming the file and the column or key; libra
     read_run_record(out)            run.json
 
     allocation_of(run)              an allocator run's allocation, in memory, checked alike
-    check_allocation, check_positioning   the checks of tables and reports made in memory
+    check_allocation, check_positioning, check.check_check, losses.check_losses
+                                    the checks of tables and reports made in memory
     save_positioning, save_check, save_losses   write a folder atomically (an allocation folder
                                     is written by ``allocator.outputs.write_allocation``)
+
+Every artifact has ``.summary`` (its JSON record), ``.tables()`` (astropy Tables by file name)
+and ``.save(folder)`` (the folder its command writes; one read from disk is copied).  An
+allocation folder of format 1 (no ``format_version``: assigned fibres only, no units) is read
+as one of format 2: ``.allocation`` is always the assigned fibres, ``.fibres`` the file's rows.
 
 Digests recorded by the stages (``pipeline.stages``) are a second line of defence; these
 readers are the first.

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import shutil
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from allocator.errors import InputError
+from allocator.outputs import atomic_dir
 
 TILT_SLACK = 1e-9  # the normalised tilt of a candidate lies in [0, 1 + slack]
 HOME_TOLERANCE_MM = 1e-6
@@ -30,7 +32,9 @@ def quiet():
 @dataclass(frozen=True)
 class Column:
     """A column of a table artifact: its kind ('int', 'float', 'number', 'bool', 'str'),
-    whether NaN is allowed, and an inclusive range."""
+    whether NaN is allowed, an inclusive range, and its unit (astropy's spelling; None: none).
+    A column read without a unit (a folder of format 1) is given the declared one; a different
+    unit is refused."""
 
     name: str
     kind: str
@@ -38,6 +42,7 @@ class Column:
     hi: float | None = None
     nan_ok: bool = False
     required: bool = True
+    unit: str | None = None
 
 
 def fail(path: Path, what: str):
@@ -99,9 +104,37 @@ def load_table(path: Path):
         fail(path, f"unreadable {fmt.split('.')[-1].upper()} table ({exc})".splitlines()[0])
 
 
+def _put(table, name: str, data: np.ndarray, mask=None, unit=None) -> None:
+    """Replace column ``name`` by ``data`` (masked where ``mask``), keeping its unit."""
+    from astropy.table import Column, MaskedColumn
+
+    old = table[name]
+    unit = old.unit if unit is None else unit
+    if mask is not None and np.any(mask):
+        fill = getattr(old, "fill_value", None)  # the FITS null it was read with
+        table[name] = MaskedColumn(data, mask=mask, unit=unit, fill_value=fill)
+    else:
+        table[name] = Column(data, unit=unit)
+
+
+def _check_unit(table, col: Column, path: Path) -> None:
+    from astropy import units as u
+
+    have = table[col.name].unit
+    if col.unit is None:
+        if have is not None and have != u.dimensionless_unscaled:
+            fail(path, f"column {col.name} has unit {have}, expected none")
+        return
+    if have is None:  # format 1 wrote no units: the declared one
+        table[col.name].unit = col.unit
+    elif have != u.Unit(col.unit):
+        fail(path, f"column {col.name} has unit {have}, expected {col.unit}")
+
+
 def check_table(table, columns: tuple[Column, ...], path: Path, rows: int | None = None):
     """``table`` (read from ``path``, or made in memory) with ``columns`` checked as
-    ``read_table`` checks them, and string columns decoded alike."""
+    ``read_table`` checks them, string columns decoded alike, and the declared units.  An
+    integer column keeps its mask (a FITS null); a float column's null becomes NaN."""
     if rows is not None and len(table) != rows:
         fail(path, f"{len(table)} rows, expected {rows}")
     for col in columns:
@@ -110,7 +143,8 @@ def check_table(table, columns: tuple[Column, ...], path: Path, rows: int | None
                 fail(path, f"missing column {col.name}")
             continue
         c = table[col.name]
-        if np.ma.isMaskedArray(c) and col.kind == "float":
+        mask = np.ma.getmaskarray(c) if np.ma.isMaskedArray(c) else None
+        if mask is not None and col.kind == "float":
             data = np.asarray(np.ma.filled(c.astype(float), np.nan))  # a FITS null is NaN
         else:
             data = np.asarray(np.ma.getdata(c))
@@ -119,7 +153,7 @@ def check_table(table, columns: tuple[Column, ...], path: Path, rows: int | None
         if not _kind_ok(col.kind, data.dtype):
             fail(path, f"column {col.name} must hold {col.kind} values, has {data.dtype}")
         if col.kind == "str":
-            table[col.name] = np.char.strip(data.astype(str))
+            _put(table, col.name, np.char.strip(data.astype(str)))
             continue
         if col.kind in ("float", "number"):
             data = data.astype(float)
@@ -128,21 +162,25 @@ def check_table(table, columns: tuple[Column, ...], path: Path, rows: int | None
                 k = int(np.flatnonzero(bad)[0])
                 fail(path, f"column {col.name} holds a non-finite value ({data[k]}) at row {k}")
         values = data[~np.isnan(data)] if col.kind in ("float", "number") else data
+        if mask is not None and col.kind not in ("float", "number"):
+            values = data[~mask]  # a null is no value
         if values.size and col.lo is not None and values.min() < col.lo:
             fail(path, f"column {col.name} holds {values.min()}, below {col.lo:g}")
         if values.size and col.hi is not None and values.max() > col.hi:
             fail(path, f"column {col.name} holds {values.max()}, above {col.hi:g}")
-        if np.ma.isMaskedArray(c) and col.kind == "float":
-            table[col.name] = data  # NaN where FITS had a null
-        elif not np.asarray(c).dtype.isnative:  # FITS is big-endian: same values, native order
-            raw = np.asarray(np.ma.getdata(c))
-            table[col.name] = raw.astype(raw.dtype.newbyteorder("="))
+        if mask is not None and col.kind == "float":
+            _put(table, col.name, data)  # NaN where FITS had a null
+        elif not np.asarray(c).dtype.isnative or mask is not None:
+            raw = np.asarray(np.ma.getdata(c))  # FITS is big-endian: same values, native order
+            _put(table, col.name, raw.astype(raw.dtype.newbyteorder("=")), mask)
+        _check_unit(table, col, path)
     for name in table.colnames:  # the columns not checked: decoded and native all the same
         data = np.asarray(np.ma.getdata(table[name]))
         if data.dtype.kind == "S":
-            table[name] = np.char.strip(data.astype(str))
+            _put(table, name, np.char.strip(data.astype(str)))
         elif data.dtype.kind in "biuf" and not data.dtype.isnative:
-            table[name] = data.astype(data.dtype.newbyteorder("="))
+            mask = np.ma.getmaskarray(table[name]) if np.ma.isMaskedArray(table[name]) else None
+            _put(table, name, data.astype(data.dtype.newbyteorder("=")), mask)
     return table
 
 
@@ -198,3 +236,12 @@ def integer(summary_path, obj, *keys, lo=0):
     if isinstance(v, bool) or not isinstance(v, int) or v < lo:
         fail(summary_path, f"{'.'.join(keys)} must be an integer >= {lo}, got {v!r}")
     return v
+
+
+def copy_folder(source: Path, names: tuple[str, ...], dest: str | Path) -> Path:
+    """Copy the files ``names`` of ``source`` that exist into ``dest``, atomically."""
+    with atomic_dir(dest) as tmp:
+        for name in names:
+            if (Path(source) / name).is_file():
+                shutil.copyfile(Path(source) / name, tmp / name)
+    return Path(dest)

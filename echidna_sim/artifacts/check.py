@@ -12,36 +12,72 @@ import numpy as np
 from allocator.outputs import atomic_dir
 from echidna_sim.artifacts._io import (
     Column,
+    check_json,
+    check_table,
+    copy_folder,
     fail,
     integer,
     keys_in,
+    load_table,
     number,
     read_json,
-    read_table,
 )
 from echidna_sim.artifacts.positioning import Positioning
 
+# every column of collisions.fits; pairs.fits adds COLLIDED (their one declaration, units too)
 PAIR_COLUMNS = (
     Column("SPINE_A", "int", 0), Column("SPINE_B", "int", 0), Column("ITERATION", "int", 0),
-    Column("T_FIRST", "float", nan_ok=True), Column("MIN_DISTANCE_MM", "float", 0.0),
-    Column("ENVELOPE_CONFLICT", "bool"),
+    Column("T_FIRST", "float", nan_ok=True, unit="s"),
+    Column("MIN_DISTANCE_MM", "float", 0.0, unit="mm"), Column("ENVELOPE_CONFLICT", "bool"),
 )  # fmt: skip
+COLLIDED = Column("COLLIDED", "bool")
+FILES = ("check.json", "pairs.fits", "collisions.fits")
 
 
 @dataclass
 class CheckFolder:
-    folder: Path
+    """A collision check, read from its folder or made in memory (``collide.check.check_of``):
+    ``report`` (check.json, also ``summary``), ``pairs`` and ``collisions``."""
+
+    folder: Path | None
     report: dict
     pairs: object
     collisions: object
+
+    @property
+    def summary(self) -> dict:
+        return self.report
+
+    def tables(self) -> dict:
+        """Copies of its tables by file name."""
+        return {"pairs.fits": self.pairs.copy(), "collisions.fits": self.collisions.copy()}
+
+    def save(self, folder: str | Path) -> Path:
+        """Write the check folder atomically, as ``check`` writes it (a folder read from disk:
+        a copy of its files)."""
+        if self.folder is not None:
+            return copy_folder(self.folder, FILES, folder)
+        save_check(self.report, self.pairs, folder)
+        return Path(folder)
 
 
 def read_check(folder: str | Path, positioning: Positioning | None = None) -> CheckFolder:
     """A check folder: the counts of ``check.json`` against its tables, and (when given) the
     pairs' spines against the positioning's."""
     folder = Path(folder)
-    jpath = folder / "check.json"
-    rep = read_json(jpath, ("counts", "confusion", "min_clearance_mm", "parameters"))
+    rep = read_json(folder / "check.json", ("counts", "confusion", "min_clearance_mm",
+                                            "parameters"))  # fmt: skip
+    tables = {n: load_table(folder / n) for n in ("pairs.fits", "collisions.fits")}
+    return check_check(rep, tables["pairs.fits"], tables["collisions.fits"], folder, positioning)
+
+
+def check_check(rep: dict, pairs, hits, folder: Path | None,
+                positioning: Positioning | None = None) -> CheckFolder:  # fmt: skip
+    """Check a check's report and tables against each other (``folder``: where they were read
+    from, None for one in memory) and, when given, against the positioning's spines."""
+    base = folder if folder is not None else Path("(check in memory)")
+    jpath = base / "check.json"
+    check_json(rep, jpath, ("counts", "confusion", "min_clearance_mm", "parameters"))
     counts = rep["counts"]
     for key in ("spines", "neighbour_pairs", "pair_moves", "collisions"):
         integer(jpath, rep, "counts", key)
@@ -51,11 +87,10 @@ def read_check(folder: str | Path, positioning: Positioning | None = None) -> Ch
     if not isinstance(rep["min_clearance_mm"].get("all_pairs"), dict):
         fail(jpath, "min_clearance_mm.all_pairs must be a table")
     number(jpath, rep, "min_clearance_mm", "all_pairs", "min", optional=True)
-    ppath = folder / "pairs.fits"
-    pairs = read_table(ppath, PAIR_COLUMNS + (Column("COLLIDED", "bool"),),
-                       rows=counts["neighbour_pairs"])  # fmt: skip
-    cpath = folder / "collisions.fits"
-    hits = read_table(cpath, PAIR_COLUMNS, rows=counts["collisions"])
+    ppath = base / "pairs.fits"
+    pairs = check_table(pairs, PAIR_COLUMNS + (COLLIDED,), ppath, rows=counts["neighbour_pairs"])
+    cpath = base / "collisions.fits"
+    hits = check_table(hits, PAIR_COLUMNS, cpath, rows=counts["collisions"])
     collided = np.asarray(pairs["COLLIDED"])
     if int(collided.sum()) != counts["collisions"]:
         fail(ppath, f"column COLLIDED: {int(collided.sum())} collisions, check.json says "

@@ -13,44 +13,90 @@ import numpy as np
 from allocator.outputs import atomic_dir
 from echidna_sim.artifacts._io import (
     Column,
+    check_json,
+    check_table,
+    copy_folder,
     fail,
     integer,
+    load_table,
     read_json,
-    read_table,
 )
 from echidna_sim.artifacts.allocation import AllocationFolder
 
+# every column of losses.fits and of losses_summary.ecsv (their one declaration, units too)
 LOSS_COLUMNS = (
     Column("PASS", "int", 1), Column("SPINE", "int", 0), Column("SPINE_TYPE", "str"),
     Column("TARGETID", "int"), Column("CLASS", "str"), Column("TILT", "float", 0.0),
-    Column("TILT_DEG", "float", 0.0, 90.0), Column("FOCUS_UM", "float"),
-    Column("DEFOCUS_UM", "float"), Column("OFFSET_UM", "float", 0.0),
+    Column("TILT_DEG", "float", 0.0, 90.0, unit="deg"), Column("FOCUS_UM", "float", unit="um"),
+    Column("DEFOCUS_UM", "float", unit="um"), Column("OFFSET_UM", "float", 0.0, unit="um"),
     Column("FRD_THROUGHPUT", "float", 0.0, 1.0), Column("DEFOCUS_THROUGHPUT", "float", 0.0, 1.0),
     Column("RELATIVE_THROUGHPUT", "float", 0.0, 1.0 + 1e-9), Column("SN_LOSS", "float", -1e-9, 1),
     Column("SPEED_LOSS", "float", -1e-9, 1.0), Column("SOURCE", "str"),
 )  # fmt: skip
+SUMMARY_COLUMNS = (
+    Column("GROUP", "str"), Column("KIND", "str"), Column("FIBRES", "number", 0),
+    *(Column(name, "float", nan_ok=True) for name in ("TILT_MEAN", "TILT_RMS", "TILT_MEDIAN")),
+    Column("TILT_DEG_RMS", "float", nan_ok=True, unit="deg"),
+    Column("RMS_DEFOCUS_UM", "float", nan_ok=True, unit="um"),
+    *(Column(name, "float", nan_ok=True) for name in (
+        "MEAN_FRD_THROUGHPUT", "MEAN_DEFOCUS_THROUGHPUT", "MEAN_SN_LOSS", "MEAN_SPEED_LOSS",
+        "SN_LOSS_AT_RMS_TILT", "CUBIC_CHI2_PER_DOF", "CUBIC_K_FIT")),
+)  # fmt: skip
+FILES = ("losses.json", "losses.fits", "losses_summary.ecsv")
 
 
 @dataclass
 class LossesFolder:
-    folder: Path
+    """Tilt losses, read from their folder or made in memory (``optics.losses.losses_of``):
+    ``report`` (losses.json, also ``summary``), ``table`` (losses.fits: one row per allocated
+    fibre) and ``summary_table`` (losses_summary.ecsv)."""
+
+    folder: Path | None
     report: dict
     table: object
-    summary: object
+    summary_table: object
+
+    @property
+    def summary(self) -> dict:
+        return self.report
+
+    def tables(self) -> dict:
+        """Copies of its tables by file name."""
+        return {"losses.fits": self.table.copy(),
+                "losses_summary.ecsv": self.summary_table.copy()}  # fmt: skip
+
+    def save(self, folder: str | Path) -> Path:
+        """Write the losses folder atomically, as ``losses`` writes it (a folder read from
+        disk: a copy of its files)."""
+        if self.folder is not None:
+            return copy_folder(self.folder, FILES, folder)
+        save_losses(self.report, self.table, self.summary_table, folder)
+        return Path(folder)
 
 
 def read_losses(folder: str | Path, allocation: AllocationFolder | None = None) -> LossesFolder:
     """A losses folder: its per-fibre table against ``losses.json`` and, when given, against the
     allocation's fibres (same pass, spine and target, row for row)."""
     folder = Path(folder)
-    jpath = folder / "losses.json"
-    rep = read_json(jpath, ("summary", "parameters", "reference"))
+    rep = read_json(folder / "losses.json", ("summary", "parameters", "reference"))
+    table = load_table(folder / "losses.fits")
+    return check_losses(rep, table, load_table(folder / "losses_summary.ecsv"), folder,
+                        allocation)  # fmt: skip
+
+
+def check_losses(rep: dict, table, summary, folder: Path | None,
+                 allocation: AllocationFolder | None = None) -> LossesFolder:  # fmt: skip
+    """Check losses' report and tables against each other (``folder``: where they were read
+    from, None for those in memory) and, when given, against the allocation's fibres."""
+    base = folder if folder is not None else Path("(losses in memory)")
+    jpath = base / "losses.json"
+    check_json(rep, jpath, ("summary", "parameters", "reference"))
     overall = rep["summary"].get("overall") if isinstance(rep["summary"], dict) else None
     if not isinstance(overall, dict):
         fail(jpath, "summary.overall must be a table")
     n = integer(jpath, rep, "summary", "overall", "fibres")
-    fpath = folder / "losses.fits"
-    table = read_table(fpath, LOSS_COLUMNS, rows=n)
+    fpath = base / "losses.fits"
+    table = check_table(table, LOSS_COLUMNS, fpath, rows=n)
     if n:
         for key in ("mean_sn_loss", "mean_speed_loss", "tilt_rms", "tilt_deg_mean"):
             v = overall.get(key)
@@ -59,9 +105,7 @@ def read_losses(folder: str | Path, allocation: AllocationFolder | None = None) 
         mean = float(np.mean(np.asarray(table["SN_LOSS"])))
         if abs(mean - overall["mean_sn_loss"]) > 1e-9 * max(1.0, abs(mean)):
             fail(fpath, "column SN_LOSS: its mean differs from losses.json")
-    summary = read_table(folder / "losses_summary.ecsv",
-                         (Column("GROUP", "str"), Column("KIND", "str"),
-                          Column("FIBRES", "number", 0)))  # fmt: skip
+    summary = check_table(summary, SUMMARY_COLUMNS, base / "losses_summary.ecsv")
     if allocation is not None:
         a = allocation.allocation
         if n != len(a):

@@ -14,6 +14,7 @@ from allocator.outputs import atomic_dir
 from echidna_sim.artifacts._io import (
     HOME_TOLERANCE_MM,
     check_json,
+    copy_folder,
     fail,
     integer,
     number,
@@ -28,8 +29,22 @@ ROLES = ("allocated", "parked", "disabled")
 _REPORT_KEYS = ("spine_geometry", "parameters", "spines", "totals")
 
 
+FILES = ("trajectories.npz", "positioning.json")
+# the per-spine table of ``Positioning.tables()``: positioning.json's spines -> column, unit
+SPINE_COLUMNS = (("spine", "SPINE", None), ("role", "ROLE", None),
+                 ("targetid", "TARGETID", None), ("iterations", "ITERATIONS", None),
+                 ("final_error_um", "FINAL_ERROR_UM", "um"),
+                 ("final_measured_error_um", "FINAL_MEASURED_ERROR_UM", "um"),
+                 ("converged", "CONVERGED", None), ("overshoot_um", "OVERSHOOT_UM", "um"),
+                 ("creep_um_per_s", "CREEP_UM_PER_S", "um / s"))  # fmt: skip
+
+
 @dataclass
 class Positioning:
+    """One pass positioned, read from its folder or made in memory (``positioning_of``):
+    the trajectories' arrays, ``report`` (positioning.json, also ``summary``); ``tables()``
+    (the spines, one row each) and ``save(folder)``."""
+
     t: np.ndarray
     tip: np.ndarray
     pivot: np.ndarray
@@ -41,6 +56,33 @@ class Positioning:
     role: np.ndarray | None = None  # [N] "allocated", "parked", "disabled"
     folder: Path | None = None
     arrays: dict = field(default_factory=dict)  # every array of trajectories.npz
+    allocation: object = None  # the AllocationFolder it positions, when known in memory
+
+    @property
+    def summary(self) -> dict:
+        return self.report
+
+    def tables(self) -> dict:
+        """{"spines": one row per spine of positioning.json (role, target, iterations,
+        errors; None as NaN or -1)}: a positioning has no table file of its own."""
+        from astropy.table import Column, Table
+
+        rows = self.report["spines"]
+        out = Table()
+        for key, name, unit in SPINE_COLUMNS:
+            values = [s.get(key) for s in rows]
+            if unit is not None:
+                values = np.array([np.nan if v is None else float(v) for v in values])
+            out[name] = Column(values, unit=unit)
+        return {"spines": out}
+
+    def save(self, folder: str | Path) -> Path:
+        """Write the positioning folder atomically, as ``position`` writes it (a folder read
+        from disk: a copy of its files)."""
+        if self.folder is not None:
+            return copy_folder(self.folder, FILES, folder)
+        save_positioning(self, folder)
+        return Path(folder)
 
 
 def read_positioning(folder: str | Path) -> Positioning:

@@ -17,26 +17,59 @@ from importlib import metadata
 from allocator import InputError
 from allocator.params import ParameterError
 from echidna_sim.cli import allocator as _allocator
+from echidna_sim.cli import calibrate as _calibrate
 from echidna_sim.cli import optics as _optics
 from echidna_sim.cli import physics as _physics
 from echidna_sim.cli import run as _run
-from echidna_sim.cli._common import Parser, one_line
+from echidna_sim.cli._common import Parser, examples_epilog, one_line
 from echidna_sim.errors import SimulationError
 
 __all__ = ["main", "build_parser"]
 
+DESCRIPTION = (
+    "Simulate Echidna tilting-spine fibre positioners: allocation, positioning, collisions, "
+    "tilt losses."
+)
+SEQUENCE = """\
+The typical sequence, each command reading the folders that the ones before wrote:
+  allocate -> position -> check -> losses
+or `run`, which does them all from one configuration, with a report, and resumes.
+`echidna-sim COMMAND --help` shows a command's options and examples.
+Exit codes: 0 done, 1 a collision was found, 2 bad input, 3 a failed simulation or an internal
+error, 130 interrupted."""
+EXAMPLES = (
+    "echidna-sim presets",
+    "echidna-sim allocate --geometry desi-echidna --catalog poisson --field-deg 0.4 --passes 5 "
+    "--out demo-alloc",
+    "echidna-sim position --allocation demo-alloc --pass 1 --spines 19 --out demo-position",
+    "echidna-sim check --positioning demo-position --allocation demo-alloc --out demo-check",
+    "echidna-sim losses --allocation demo-alloc --positioning demo-position --out demo-losses",
+    "# or all of it, from a run configuration",
+    "echidna-sim run tiny --out tiny-out",
+)
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = Parser(prog="echidna-sim", description=__doc__.splitlines()[0])
+    parser = Parser(
+        prog="echidna-sim",
+        description=DESCRIPTION,
+        epilog=examples_epilog(EXAMPLES, intro=SEQUENCE),
+    )
     parser.add_argument("--version", action="version", version=f"echidna-sim {_version()}")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    sub = parser.add_subparsers(
+        dest="command",
+        required=True,
+        parser_class=Parser,
+        metavar="COMMAND",
+        help="one of the commands below; `echidna-sim COMMAND --help` for its options",
+    )
     _allocator.add_allocate_parser(sub)
     _allocator.add_presets_parser(sub)
     _allocator.add_mock_parser(sub)
     _physics.add_stepsize_parser(sub)
     _physics.add_position_parser(sub)
     _physics.add_check_parser(sub)
-    _physics.add_calibrate_parser(sub)
+    _calibrate.add_calibrate_parser(sub)
     _optics.add_losses_parser(sub)
     _optics.add_optics_parser(sub)
     _run.add_run_parser(sub)

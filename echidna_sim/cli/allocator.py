@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from allocator import (
@@ -18,7 +19,12 @@ from allocator.mock_catalogs import mock_table
 from allocator.outputs import write_allocation
 from allocator.params import DEFAULT_SEED, add_options, options_from
 from allocator.pipeline import make_mock, resolve_positioner
-from echidna_sim.cli._common import add_memory_option, check_memory_limit, check_out_dir
+from echidna_sim.cli._common import (
+    add_command,
+    add_memory_option,
+    check_memory_limit,
+    check_out_dir,
+)
 
 __all__ = ["add_allocate_parser", "add_mock_parser", "add_presets_parser", "format_yields"]
 
@@ -35,6 +41,10 @@ _ALLOCATION = (
     "exact",
     "exact_time_limit_s",
     "exclusion_reading",
+    "priority",
+    "ra_cen_deg",
+    "dec_cen_deg",
+    "tiles",
 )
 _ANNEAL = ("trials_per_sp", "beta_end", "reassign")
 _MERIT = ("tilt_weight", "tilt_reading")
@@ -42,7 +52,21 @@ _MERIT = ("tilt_weight", "tilt_reading")
 
 def add_allocate_parser(sub) -> None:
 
-    a = sub.add_parser("allocate", help="allocate fibres to targets by simulated annealing")
+    a = add_command(
+        sub,
+        "allocate",
+        help="allocate fibres to targets by simulated annealing",
+        description="Allocate fibres to targets by simulated annealing; write the tables, "
+        "yields and bounds to --out.",
+        examples=[
+            "# the demo's allocation: a small DESI Echidna field, Poisson targets, 5 passes",
+            "echidna-sim allocate --geometry desi-echidna --catalog poisson --field-deg 0.4 "
+            "--passes 5 --seed 1 --exact --tilt-weight quadratic --out demo-alloc",
+            "# a catalogue file (here the one that the example of `echidna-sim mock` writes)",
+            "echidna-sim allocate --geometry desi-echidna --catalog desi-mock.fits "
+            "--field-deg 0.4 --passes 5 --no-progress --out mock-alloc",
+        ],
+    )
     add_options(a, AllocationConfig, _ALLOCATION, required=("geometry", "catalog"))
     add_options(a, AnnealSettings, _ANNEAL)
     add_options(a, MeritModel, _MERIT)
@@ -59,22 +83,50 @@ def add_allocate_parser(sub) -> None:
 
 
 def add_presets_parser(sub) -> None:
-    p = sub.add_parser("presets", help="list the positioner presets with their parameters")
+    p = add_command(
+        sub,
+        "presets",
+        help="list the positioner presets with their parameters",
+        description="List the designs that --geometry takes by name, with their positioner "
+        "parameters.",
+        examples=["echidna-sim presets"],
+    )
     p.set_defaults(func=run_presets_command)
 
 
 def add_mock_parser(sub) -> None:
-    mk = sub.add_parser("mock", help="write a built-in mock catalogue as a FITS target table")
-    mk.add_argument("--catalog", required=True, choices=("desi-mock", "4most-high", "4most-low"))
+    mk = add_command(
+        sub,
+        "mock",
+        help="write a built-in mock catalogue as a FITS target table",
+        description="Write one of the built-in clustered mock catalogues (the paper's counts) "
+        "as a FITS table of targets.",
+        examples=[
+            "echidna-sim mock --catalog desi-mock --geometry desi-echidna --field-deg 0.4 "
+            "--out desi-mock.fits",
+        ],
+    )
+    mk.add_argument(
+        "--catalog",
+        required=True,
+        choices=("desi-mock", "4most-high", "4most-low"),
+        help="the mock: DESI's (desi-mock), or 4MOST's at high or low Galactic latitude",
+    )
     mk.add_argument("--geometry", required=True, help="preset name or positioner TOML file")
-    mk.add_argument("--field-deg", type=float, help="square field side (default: the preset's)")
-    mk.add_argument("--passes", type=int, help="passes (default: the preset's)")
+    mk.add_argument(
+        "--field-deg", type=float, help="side of the square field, deg (default: the preset's)"
+    )
+    mk.add_argument("--passes", type=int, help="number of passes (default: the preset's)")
     mk.add_argument(
         "--seed", type=int, default=DEFAULT_SEED, help=f"random seed (default {DEFAULT_SEED})"
     )
-    mk.add_argument("--ra-cen", type=float, default=150.0, help="field centre RA, deg")
-    mk.add_argument("--dec-cen", type=float, default=2.0, help="field centre Dec, deg")
-    mk.add_argument("--out", required=True, help="output FITS file")
+    mk.add_argument(
+        "--ra-cen", type=float, default=150.0, help="field centre RA, deg (default 150)"
+    )
+    mk.add_argument(
+        "--dec-cen", type=float, default=2.0, help="field centre Dec, deg, in (-90, 90) (default 2)"
+    )
+    mk.add_argument("--out", required=True, help="output FITS file (.fits), replaced if it exists")
     mk.set_defaults(func=run_mock_command)
 
 
@@ -110,6 +162,8 @@ def run_allocate_command(args) -> int:
     )
     out = check_out_dir(args.out)
     run = run_allocation(cfg, progress=not args.no_progress, max_memory_gb=limit)
+    for note in run.notes:
+        print(f"echidna-sim: note: {note}", file=sys.stderr)
     write_allocation(run, out)
     print(format_yields(run))
     return 0
@@ -130,6 +184,19 @@ def format_yields(run) -> str:
             f"{name:<16}{r['targets']:>9}{r['observations_desired']:>12}"
             f"{r['observations_made']:>10}{r['target_yield_pct']:>9.2f}"
         )
+    for value, r in y.get("by_priority", {}).items():
+        lines.append(
+            f"{'PRIORITY ' + value:<16}{r['targets']:>9}{r['observations_desired']:>12}"
+            f"{r['observations_made']:>10}"
+            f"{100.0 * r['observations_made'] / max(r['observations_desired'], 1):>9.2f}"
+        )
+    if run.sky is not None:
+        sky = run.sky
+        lines.append(
+            f"field centre RA {sky['ra_cen_deg']:.6f} Dec {sky['dec_cen_deg']:.6f} deg "
+            f"({sky['centre_from']}), projection {sky['projection']}"
+            + (f", {len(sky['tiles'])} tiles" if "tiles" in sky else "")
+        )
     for name, r in y["by_spine_type"].items():
         lines.append(f"fibre yield {name}: {r['fibre_yield_pct']:.2f}% of {r['fibres']} fibres")
     lines.append(f"unreachable targets: {y['total']['unreachable_targets']}")
@@ -144,6 +211,11 @@ def format_yields(run) -> str:
             f"exact optimum (MILP, {state}): {ex['target_yield_pct']:.2f}%; annealing "
             f"is {ex['gap_relative_pct']:.2f}% below it"
         )
+    if "exact_by_priority" in b:
+        lex = b["exact_by_priority"]
+        pairs = zip(lex["priority"], lex["observations_by_level"], strict=True)
+        text = ", ".join(f"{p:g}: {n}" for p, n in pairs)
+        lines.append(f"level-by-level optimum (MILP) by PRIORITY: {text}")
     r = run.result
     lines.append(f"annealing: {r.n_trials:.3g} trials, {r.trials_per_second / 1e6:.1f} M trials/s")
     return "\n".join(lines)
@@ -196,7 +268,7 @@ def run_presets_command(args) -> int:
         "move_error_fraction",
         "dither",
     )
-    print(f"{'preset':<16}" + "".join(f"{k:>20}" for k in keys) + f"{'spine types':>22}")
+    print(f"{'preset':<20}" + "".join(f"{k:>20}" for k in keys) + f"  {'spine types'}")
     for name in preset_names():
         pos = load_positioner(name)
         types = (
@@ -204,6 +276,6 @@ def run_presets_command(args) -> int:
             + " = "
             + ":".join(f"{t.weight:g}" for t in pos.spine_types)
         )
-        print(f"{name:<16}" + "".join(f"{getattr(pos, k)!s:>20}" for k in keys) + f"{types:>22}")
-        print(f"{'':<16}{pos.description}")
+        print(f"{name:<20}" + "".join(f"{getattr(pos, k)!s:>20}" for k in keys) + f"  {types}")
+        print(f"{'':<20}{pos.description}")
     return 0

@@ -11,7 +11,7 @@ import numpy as np
 
 from allocator import InputError
 from allocator.params import add_options, options_from
-from echidna_sim.cli._common import check_out_dir
+from echidna_sim.cli._common import add_command, check_out_dir
 
 __all__ = ["add_losses_parser", "run_losses_command", "add_optics_parser", "run_optics_command"]
 
@@ -22,7 +22,21 @@ _LOSSES = ("optics", "focus", "noise")
 def add_losses_parser(sub) -> None:
     from echidna_sim.optics.losses import LossesConfig
 
-    s = sub.add_parser("losses", help="tilt, FRD and defocus losses of an allocation")
+    s = add_command(
+        sub,
+        "losses",
+        help="tilt, FRD and defocus losses of an allocation",
+        description="Give every allocated fibre its tilt, FRD and defocus throughput, S/N and "
+        "survey-speed loss.",
+        examples=[
+            "# the allocation and the positioning that the examples of `echidna-sim allocate` "
+            "and `echidna-sim position` write",
+            "echidna-sim losses --allocation demo-alloc --positioning demo-position "
+            "--optics desi --out demo-losses",
+            "echidna-sim losses --allocation demo-alloc --focus home --noise source "
+            "--out demo-losses-home",
+        ],
+    )
     s.add_argument(
         "--allocation", required=True, help="an allocation folder (echidna-sim allocate)"
     )
@@ -31,7 +45,9 @@ def add_losses_parser(sub) -> None:
         help="a positioning folder of one of its passes: its final tips replace the requested ones",
     )
     add_options(s, LossesConfig, _LOSSES)
-    s.add_argument("--out", required=True, help="output folder")
+    s.add_argument(
+        "--out", required=True, help="output folder (new, empty, or an earlier losses run's)"
+    )
     s.set_defaults(func=run_losses_command)
 
 
@@ -51,7 +67,17 @@ def run_losses_command(args) -> int:
 
 
 def add_optics_parser(sub) -> None:
-    s = sub.add_parser("optics", help="FRD and defocus throughput for a list of tilts")
+    s = add_command(
+        sub,
+        "optics",
+        help="FRD and defocus throughput for a list of tilts",
+        description="Print the FRD and defocus throughput, S/N and survey-speed loss of a list "
+        "of spine tilts.",
+        examples=[
+            "echidna-sim optics --optics desi --tilt-deg 0,0.5,1,1.5",
+            "echidna-sim optics --optics 4most --tilt-deg 0,1 --frd-sigma-deg 0.5 --json",
+        ],
+    )
     s.add_argument(
         "--optics",
         required=True,

@@ -6,8 +6,8 @@ import json
 import math
 
 from allocator import InputError
-from allocator.params import DEFAULT_SEED, add_options, options_from
-from echidna_sim.cli._common import check_out_dir
+from allocator.params import add_options, options_from
+from echidna_sim.cli._common import add_command, check_out_dir
 
 __all__ = ["add_stepsize_parser", "run_stepsize", "add_position_parser", "run_position_command"]
 
@@ -35,7 +35,17 @@ def _override_classes():
 
 
 def add_stepsize_parser(sub) -> None:
-    s = sub.add_parser("stepsize", help="measure one spine's stick-slip step in MuJoCo")
+    s = add_command(
+        sub,
+        "stepsize",
+        help="measure one spine's stick-slip step in MuJoCo",
+        description="Drive one spine with the stick-slip sawtooth in MuJoCo and print its step "
+        "per cycle.",
+        examples=[
+            "echidna-sim stepsize --spine aesop",
+            "echidna-sim stepsize --spine fmos --axis y --reverse --cycles 10 --json",
+        ],
+    )
     s.add_argument("--spine", required=True, help="spine preset (aesop, fmos), design or TOML file")
     for section, cls in _override_classes().items():
         names = _OVERRIDES[section]
@@ -125,12 +135,31 @@ def add_position_parser(sub) -> None:
     from echidna_sim.physics.golf import GolfSettings
     from echidna_sim.physics.position import PositionConfig
 
-    p = sub.add_parser("position", help="configure one pass physically by golf positioning")
+    p = add_command(
+        sub,
+        "position",
+        help="configure one pass physically by golf positioning",
+        description="Position one pass of an allocation by golf, in MuJoCo or the fast move "
+        "model; write the tips and moves.",
+        examples=[
+            "# pass 1 of the example of `echidna-sim allocate`: 19 central spines in MuJoCo",
+            "echidna-sim position --allocation demo-alloc --pass 1 --spines 19 --seed 1 "
+            "--no-progress --out demo-position",
+            "# every spine of pass 1, by the fast move model",
+            "echidna-sim position --allocation demo-alloc --pass 1 --backend fast "
+            "--out demo-position-fast",
+        ],
+    )
     p.add_argument("--allocation", required=True, help="folder written by 'echidna-sim allocate'")
     group = p.add_mutually_exclusive_group()
     add_options(group, PositionConfig, ["spines"])
     group.add_argument(
-        "--region", type=float, nargs=3, metavar=("X", "Y", "R"), help="spines within R mm"
+        "--region",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "R"),
+        help="only the spines whose homes lie within R mm of (X, Y), focal-plane mm (with "
+        "neither this nor --spines: every spine of the pass)",
     )
     add_options(p, PositionConfig, _POSITION, required=("pass_number",))
     p.add_argument(
@@ -141,8 +170,10 @@ def add_position_parser(sub) -> None:
         help="inject a fault (stuck, dead_axis, weak) at selected-spine positions I, J",
     )
     add_options(p, GolfSettings, _GOLF)
-    p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--out", required=True, help="output folder (new, empty, or an earlier positioning's)"
+    )
     p.set_defaults(func=run_position_command)
 
 
@@ -236,11 +267,22 @@ _CHECK = ("move_error_fraction", "path_slack_um", "resolution_um")
 def add_check_parser(sub) -> None:
     from echidna_sim.collide.check import CheckConfig
 
-    c = sub.add_parser("check", help="check a positioning run for collisions (FCL) vs envelopes")
+    c = add_command(
+        sub,
+        "check",
+        help="check a positioning run for collisions (FCL) vs envelopes",
+        description="Check a positioning for collisions (FCL) and judge every pair by the "
+        "allocator's envelopes.",
+        examples=[
+            "echidna-sim check --positioning demo-position --allocation demo-alloc "
+            "--out demo-check",
+        ],
+        note="Exit code 1 means a collision was found.",
+    )
     c.add_argument("--positioning", required=True, help="folder written by 'echidna-sim position'")
     c.add_argument("--allocation", required=True, help="the allocation folder it positioned")
     add_options(c, CheckConfig, _CHECK)
-    c.add_argument("--out", required=True, help="output folder")
+    c.add_argument("--out", required=True, help="output folder (new, empty, or an earlier check's)")
     c.set_defaults(func=run_check_command)
 
 
@@ -275,67 +317,3 @@ def run_check_command(args) -> int:
             f"({n['fcl_distance_calls']} distance calls), {run.seconds['collision_check']:.2f} s"
         )
     return 1 if n["collisions"] else 0
-
-
-def _floats(name: str, text: str) -> tuple[float, ...]:
-    try:
-        values = tuple(float(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise InputError(f"--{name} must be a comma-separated list of numbers") from None
-    if not values or not all(math.isfinite(v) for v in values):
-        raise InputError(f"--{name} must be a comma-separated list of finite numbers")
-    return values
-
-
-def add_calibrate_parser(sub) -> None:
-    c = sub.add_parser("calibrate", help="calibrate the envelopes' error fraction against physics")
-    c.add_argument("--geometry", required=True, help="positioner preset or TOML")
-    c.add_argument("--catalog", required=True, help="'poisson' or a catalogue file")
-    c.add_argument("--field-deg", type=float, required=True)
-    c.add_argument("--passes", type=int, required=True)
-    c.add_argument(
-        "--seed", type=int, default=DEFAULT_SEED, help=f"random seed (default {DEFAULT_SEED})"
-    )
-    c.add_argument("--error-fractions", default="0.05,0.11,0.18,0.25,0.34,0.43")
-    c.add_argument("--schemes", default="golf,naive")
-    c.add_argument("--spread-scales", default="1")
-    c.add_argument("--axes", default="2", help="drive axes to compare, e.g. 2,3")
-    c.add_argument("--permissive-e", type=float, default=0.05)
-    c.add_argument("--trials-per-sp", type=float, default=3e3, help="with reassignment moves")
-    c.add_argument("--no-progress", action="store_true")
-    c.add_argument("--out", required=True)
-    c.set_defaults(func=run_calibrate_command)
-
-
-def run_calibrate_command(args) -> int:
-    from echidna_sim.collide.calibrate import (
-        CalibrationConfig,
-        format_calibration,
-        run_calibration,
-        write_calibration,
-    )
-
-    _number("field-deg", args.field_deg)
-    if args.passes < 1:
-        raise InputError(f"--passes must be a positive integer, got {args.passes}")
-    out = check_out_dir(args.out, marker="calibration.json")
-    axes = _floats("axes", args.axes)
-    if any(a not in (2, 3) for a in axes):
-        raise InputError("--axes must list 2 and/or 3")
-    cfg = CalibrationConfig(
-        geometry=args.geometry,
-        catalog=args.catalog,
-        field_deg=args.field_deg,
-        passes=args.passes,
-        seed=args.seed,
-        error_fractions=_floats("error-fractions", args.error_fractions),
-        schemes=tuple(s.strip() for s in args.schemes.split(",") if s.strip()),
-        spread_scales=_floats("spread-scales", args.spread_scales),
-        axes=tuple(int(a) for a in axes),
-        permissive_e=args.permissive_e,
-        trials_per_sp=args.trials_per_sp,
-    )
-    result = run_calibration(cfg, progress=not args.no_progress)
-    write_calibration(result, out)
-    print(format_calibration(result))
-    return 0

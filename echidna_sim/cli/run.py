@@ -7,14 +7,30 @@ import json
 import sys
 
 from allocator import InputError
-from echidna_sim.cli._common import add_memory_option, check_memory_limit, check_out_dir
+from echidna_sim.cli._common import (
+    add_command,
+    add_memory_option,
+    check_memory_limit,
+    check_out_dir,
+)
 
 __all__ = ["add_run_parser", "run_run_command", "add_sweep_parser", "run_sweep_command"]
 
 
 def add_run_parser(sub) -> None:
-    r = sub.add_parser(
-        "run", help="catalogue -> allocate -> position -> check -> losses -> report, resumable"
+    r = add_command(
+        sub,
+        "run",
+        help="catalogue -> allocate -> position -> check -> losses -> report, resumable",
+        description="Run one configuration end to end (allocate, position, check, losses, "
+        "report); rerun to resume.",
+        examples=[
+            "# the built-in tiny configuration (seconds): checks an installation",
+            "echidna-sim run tiny --out tiny-out",
+            "# the demonstration (`make demo`, about two minutes)",
+            "echidna-sim run models/run/demo.toml --out demo-out",
+        ],
+        note="Exit code 1 means a collision was found.",
     )
     r.add_argument(
         "config", help="run configuration TOML, or a built-in one by name (demo, tiny, desi_full)"
@@ -55,7 +71,16 @@ def run_run_command(args) -> int:
 
 
 def add_sweep_parser(sub) -> None:
-    s = sub.add_parser("sweep", help="a study: a grid of run configurations on Dask distributed")
+    s = add_command(
+        sub,
+        "sweep",
+        help="a study: a grid of run configurations on Dask distributed",
+        description="Run a study: a grid of run configurations on Dask, each point resumable; "
+        "write results.csv.",
+        examples=[
+            "echidna-sim sweep models/run/study_envelopes.toml --workers 2 --out study-out",
+        ],
+    )
     s.add_argument("study", help="study TOML: [study], [base] run configuration, [grid]")
     s.add_argument(
         "--scheduler", help="address of a running Dask scheduler (default: a LocalCluster here)"

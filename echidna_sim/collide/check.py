@@ -11,6 +11,7 @@ of physics against envelopes is the verdict: a collision the envelopes allowed i
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,20 +20,21 @@ import numpy as np
 
 from allocator import InputError
 from allocator.envelopes import envelopes_conflict
-from allocator.outputs import design_cards, package_versions
+from allocator.outputs import header_cards, package_versions
 from allocator.params import check_fields, param
 from echidna_sim.artifacts import (
     AllocationFolder,
+    CheckFolder,
     Positioning,
     match_positioning,
     read_allocation,
     read_positioning,
-    save_check,
 )
+from echidna_sim.artifacts.check import check_check
 from echidna_sim.collide.collisions import CheckResult, check_trajectories
 from echidna_sim.collide.shapes import SpineParts
 
-__all__ = ["CheckConfig", "load_positioning", "run_check", "write_check"]
+__all__ = ["CheckConfig", "load_positioning", "run_check", "check_of", "write_check"]
 
 
 @dataclass(frozen=True)
@@ -121,6 +123,7 @@ class CheckRun:
     pass_number: int
     seconds: dict
     path_slack_mm: float
+    sky: dict | None = None  # the allocation's sky frame (summary.json), for the FITS cards
 
     def pair_moves(self, mask=None) -> int:
         """Pair-iterations in which at least one spine of the pair moved (``mask``: of pairs)."""
@@ -165,7 +168,9 @@ def run_check(
     t2 = time.perf_counter()
     iteration = contact_iterations(result.collided, result.t_first_s, pos.iteration_end_s)
     seconds = {"collision_check": t1 - t0, "envelopes": t2 - t1}
-    return CheckRun(cfg, pos, result, conflict, iteration, e, clearance, p, seconds, slack_mm)
+    sky = alloc.summary.get("sky")
+    return CheckRun(cfg, pos, result, conflict, iteration, e, clearance, p, seconds, slack_mm,
+                    sky if isinstance(sky, dict) else None)  # fmt: skip
 
 
 def confusion(run: CheckRun) -> dict:
@@ -231,7 +236,9 @@ def check_dict(run: CheckRun) -> dict:
     }
 
 
-def write_check(run: CheckRun, out: str | Path) -> None:
+def check_of(run: CheckRun) -> CheckFolder:
+    """The check of ``run`` in memory, as ``read_check`` would give it after ``write_check``:
+    the same tables (with their units and cards) and report, the same checks."""
     from astropy.table import Table
 
     r, pos = run.result, run.positioning
@@ -249,5 +256,14 @@ def write_check(run: CheckRun, out: str | Path) -> None:
         }
     )
     design = run.positioning.report.get("design") or {}
-    pairs.meta.update(design_cards(design.get("name"), design.get("digest")))
-    save_check(check_dict(run), pairs, out)
+    seed = pos.report["parameters"].get("seed")
+    seed = seed if isinstance(seed, int) and not isinstance(seed, bool) else None
+    pairs.meta.update(header_cards(design.get("name"), design.get("digest"), seed, run.sky))
+    hits = pairs[np.asarray(pairs["COLLIDED"], bool)]
+    hits.remove_column("COLLIDED")
+    report = json.loads(json.dumps(check_dict(run), allow_nan=False))
+    return check_check(report, pairs, hits, None, pos)
+
+
+def write_check(run: CheckRun, out: str | Path) -> None:
+    check_of(run).save(out)

@@ -12,6 +12,7 @@ regimes).  The spine length and patrol radius come from the allocation, the opti
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,22 +20,23 @@ from pathlib import Path
 import numpy as np
 
 from allocator.errors import InputError
-from allocator.outputs import design_cards, package_versions
+from allocator.outputs import header_cards, package_versions
 from allocator.params import check_fields, param
 from echidna_sim.artifacts import (
     AllocationFolder,
+    LossesFolder,
     match_positioning,
     read_allocation,
     read_positioning,
-    save_losses,
 )
+from echidna_sim.artifacts.losses import check_losses
 from echidna_sim.design import optics_for_allocation
 from echidna_sim.optics.model import OpticsModel, sn_factor
 from echidna_sim.optics.preset import FOCUS_MODES, NOISE_REGIMES
 from echidna_sim.optics.reach import check_reach
 from echidna_sim.optics.tilt_stats import CUBIC, cubic_fit, tilt_summary
 
-__all__ = ["LossesConfig", "run_losses", "write_losses", "summarise"]
+__all__ = ["LossesConfig", "run_losses", "losses_of", "write_losses", "summarise"]
 
 
 @dataclass(frozen=True)
@@ -198,6 +200,9 @@ def run_losses(cfg: LossesConfig, allocation=None, positioning=None) -> dict:
             "SOURCE": source,
         }
     )
+    seed = (summary.get("parameters") or {}).get("seed")
+    seed = seed if isinstance(seed, int) and not isinstance(seed, bool) else None
+    table.meta.update(header_cards(design["name"], design["digest"], seed, summary.get("sky")))
     regimes = {}
     for regime in NOISE_REGIMES:
         f = sn_factor(eta_frd, eta_ap, regime)
@@ -316,10 +321,21 @@ def summary_table(report: dict):
     return table
 
 
+def losses_of(result: dict) -> LossesFolder:
+    """The losses of ``run_losses`` in memory, as ``read_losses`` would give them after
+    ``write_losses``: the same tables (with their units) and report, the same checks."""
+    report = json.loads(json.dumps(result["report"], allow_nan=False, default=_json))
+    return check_losses(report, result["table"], summary_table(result["report"]), None)
+
+
 def write_losses(result: dict, out: str | Path) -> None:
-    design = result["report"]["design"]
-    result["table"].meta.update(design_cards(design["name"], design["digest"]))
-    save_losses(result["report"], result["table"], summary_table(result["report"]), out)
+    losses_of(result).save(out)
+
+
+def _json(x):
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not JSON serialisable: {type(x)}")
 
 
 def format_losses(report: dict) -> str:

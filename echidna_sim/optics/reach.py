@@ -4,6 +4,10 @@ The optics model (``optics.model``: the tip on a sphere of radius L, the beam's 
 defocus drop computed to second order) and the spine model's small-tilt geometry hold for a
 patrol radius under 20% of the spine's length (11.5 deg of tilt); beyond it a design is refused
 with one line naming the file or design.
+
+A tilting spine reaches every point of its patrol disc, its home too: an inner reach
+(``reach_inner_mm``, the annulus of a theta-phi robot) is refused for it by the allocator's
+``Positioner``, and the allocation reader checks that no allocated target lies inside one.
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from allocator import AllocationConfig, AnnealSettings, MeritModel
 from allocator.catalog import read_catalog
 from allocator.errors import InputError
-from allocator.pipeline import MOCK_CATALOGS, estimate_resources, resolve_positioner
+from allocator.pipeline import MOCK_CATALOGS, estimate_resources, resolve_positioner, resolve_tiles
 from echidna_sim.design import (
     load_design,
     load_optics_preset,
@@ -109,7 +109,8 @@ def preflight(cfg: dict) -> RunPlan:
     if source != "poisson" and source not in MOCK_CATALOGS:
         where = f"[catalog] source {source}"
         try:
-            n_targets = read_catalog(source, resolve_positioner(acfg)).n_targets
+            pos, tiles = resolve_positioner(acfg), resolve_tiles(acfg)
+            n_targets = read_catalog(source, pos, acfg.centre, tiles).n_targets
         except InputError as exc:
             raise InputError(f"{where}: {exc}" if source not in str(exc) else str(exc)) from None
     estimate = estimate_resources(acfg, n_targets)

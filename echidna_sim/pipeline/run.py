@@ -166,7 +166,8 @@ def _run_stages(cfg, out: Path, plan: RunPlan, progress, config_text, report, lo
     sweep_temporaries(out, list(STAGES), say)
     runner = StageRunner(out, done, say)
     alloc_inputs = _files({"catalogue": cfg["catalog"]["source"],
-                           "geometry": cfg["positioner"]["geometry"]})  # fmt: skip
+                           "geometry": cfg["positioner"]["geometry"],
+                           "tiles": cfg["catalog"]["tiles"]})  # fmt: skip
     alloc_params = _allocation_parameters(cfg)
 
     def read_alloc(folder):

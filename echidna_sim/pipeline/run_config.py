@@ -1,6 +1,7 @@
 """The configuration of ``echidna-sim run``: a TOML file of seven sections, every key checked.
 
-    [catalog]     source = "poisson" | "desi-mock" | "4most-high" | "4most-low" | a catalogue file
+    [catalog]     source = "poisson" | "desi-mock" | "4most-high" | "4most-low" | a catalogue file;
+                  priority (weight | strict), ra_cen, dec_cen, tiles (a tiling file)
     [positioner]  geometry, field_deg, passes, move_error_fraction, dither, type_layout
     [allocate]    seed, trials_per_sp, tilt_weight, tilt_reading, reassign, exact, ...,
                   max_memory_gb (a limit, not part of the allocation's key)
@@ -31,6 +32,7 @@ from allocator.errors import InputError
 from allocator.params import ParameterError, check_fields, check_value, describe, fields_of, param
 from allocator.pipeline import MOCK_CATALOGS
 from allocator.resources import MemoryLimit
+from allocator.sky import read_tiles
 from echidna_sim.collide.check import CheckConfig
 from echidna_sim.design import load_optics_preset, load_spine_preset
 from echidna_sim.optics.losses import LossesConfig
@@ -82,7 +84,13 @@ def _keys(cls, *names: str) -> dict:
 
 # section -> TOML key -> (class, field): the one definition of every key is that field
 SCHEMA: dict[str, dict[str, tuple[type, str]]] = {
-    "catalog": {"source": (AllocationConfig, "catalog")},
+    "catalog": {
+        "source": (AllocationConfig, "catalog"),
+        "priority": (AllocationConfig, "priority"),
+        "ra_cen": (AllocationConfig, "ra_cen_deg"),
+        "dec_cen": (AllocationConfig, "dec_cen_deg"),
+        "tiles": (AllocationConfig, "tiles"),
+    },
     "positioner": _keys(
         AllocationConfig,
         "geometry",
@@ -140,6 +148,36 @@ def arguments(cfg: dict, cls) -> dict:
 def canonical_key(section: str, key: str) -> str:
     """The key's name now (a name of before maps to it)."""
     return ALIASES.get(section, {}).get(key, key)
+
+
+def _tiles(cfg: dict, where: str, base_dir: Path | None) -> int | None:
+    """Check ``[catalog]``'s centre and tiles file (relative to the configuration); the
+    number of pointings, or None."""
+    c = cfg["catalog"]
+    if (c["ra_cen"] is None) != (c["dec_cen"] is None):
+        raise InputError(f"{where}: [catalog] ra_cen and dec_cen go together: give both or neither")
+    on_sky = c["source"] not in MOCK_SOURCES
+    for key in ("ra_cen", "tiles"):
+        if c[key] is not None and not on_sky:
+            raise InputError(f"{where}: [catalog] {key} needs a catalogue file on the sky, "
+                             f"not {c['source']!r}")  # fmt: skip
+    if c["priority"] == "strict" and not on_sky and c["source"] != "poisson":
+        raise InputError(f"{where}: [catalog] priority = 'strict' needs a catalogue file")
+    if c["tiles"] is None:
+        return None
+    path = Path(c["tiles"])
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        tiles = read_tiles(path)
+    except InputError as exc:
+        raise InputError(f"{where}: [catalog] tiles: {exc}") from None
+    c["tiles"] = str(path.resolve())
+    passes = cfg["positioner"]["passes"]
+    if passes is not None and passes != len(tiles):
+        raise InputError(f"{where}: [positioner] passes = {passes} but [catalog] tiles has "
+                         f"{len(tiles)} pointings (one per pass)")  # fmt: skip
+    return len(tiles)
 
 
 def _check_value(where: str, section: str, key: str, value, given: str | None = None):
@@ -202,6 +240,7 @@ def validate_run_config(raw: dict, where: str = "config", base_dir: Path | None 
         if not path.is_file():
             raise InputError(f"{where}: [catalog] source {source!r}: no such catalogue file")
         cfg["catalog"]["source"] = str(path.resolve())
+    n_tiles = _tiles(cfg, where, base_dir)
 
     geometry = cfg["positioner"]["geometry"]
     if geometry.endswith(".toml") and not Path(geometry).is_absolute() and base_dir is not None:
@@ -235,7 +274,7 @@ def validate_run_config(raw: dict, where: str = "config", base_dir: Path | None 
         raise InputError(
             f"{where}: [position] nothing to position: field = false and patch_spines = 0"
         )
-    passes = cfg["positioner"]["passes"] or pos.passes
+    passes = n_tiles or cfg["positioner"]["passes"] or pos.passes
     if p["pass"] > passes:
         raise InputError(f"{where}: [position] pass {p['pass']} beyond the {passes} passes")
     if p["patch_spines"]:
