@@ -23,7 +23,6 @@ a one-line ``InputError`` naming it, a bad value one naming the parameter.
 from __future__ import annotations
 
 import dataclasses
-import inspect
 import os
 from pathlib import Path
 
@@ -118,13 +117,7 @@ def allocate(catalog="poisson", design: str = "desi-echidna", passes: int | None
     cfg = AllocationConfig(geometry=str(design), catalog=str(catalog), passes=passes, seed=seed,
                            anneal=AnnealSettings(**opts["anneal"]),
                            merit=MeritModel(**opts["merit"]), **top)  # fmt: skip
-    extra = {}
-    if table is not None:
-        if "catalog_table" not in inspect.signature(run_allocation).parameters:
-            raise InputError("this allocator reads catalogues from files only: write the Table "
-                             "to a FITS file and give its path")  # fmt: skip
-        extra["catalog_table"] = table
-    run = run_allocation(cfg, progress=progress, max_memory_gb=max_memory_gb, **extra)
+    run = run_allocation(cfg, progress=progress, max_memory_gb=max_memory_gb, catalog_table=table)
     return allocation_of(run)
 
 

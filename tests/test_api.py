@@ -1,7 +1,6 @@
 """The Python API: the README's example runs as written; each function returns the artifact its
 command's folder is read as, whose ``save`` writes what the command writes."""
 
-import inspect
 import re
 from pathlib import Path
 
@@ -9,7 +8,7 @@ import numpy as np
 import pytest
 
 import echidna_sim as es
-from allocator import InputError, run_allocation
+from allocator import InputError
 from echidna_sim.artifacts import (
     AllocationFolder,
     CheckFolder,
@@ -122,10 +121,6 @@ def test_allocate_takes_an_astropy_table(tmp_path):
     cat.write(tmp_path / "c.ecsv")
     from_file = es.allocate(tmp_path / "c.ecsv", passes=1, **SMALL)
     assert from_file.summary["parameters"]["catalog"] == str(tmp_path / "c.ecsv")
-    if "catalog_table" not in inspect.signature(run_allocation).parameters:
-        with pytest.raises(InputError, match="files only"):
-            es.allocate(cat, passes=1, **SMALL)
-        return
     from_table = es.allocate(cat, passes=1, **SMALL)
     assert from_table.summary["parameters"]["catalog"] == "<table>"
     assert np.array_equal(np.asarray(from_table.fibres["TARGETID"]),

@@ -7,6 +7,7 @@ output of a finished run; two runs into one folder.  All in-process on a tiny co
 
 import hashlib
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -651,13 +652,23 @@ def _outputs(out: Path) -> list[str]:
     return [f for f in files if not Path(f).name.startswith(".")]
 
 
-@pytest.mark.parametrize("mode", ["truncate", "zero", "flip"])
+FAULT_MODES = ("truncate", "zero", "flip")
+# every output in every mode takes three times as long: ECHIDNA_SIM_EXHAUSTIVE=1 runs that
+EXHAUSTIVE = os.environ.get("ECHIDNA_SIM_EXHAUSTIVE") == "1"
+
+
+@pytest.mark.parametrize("mode", FAULT_MODES)
 def test_fault_injection_every_output_is_rebuilt_or_refused(base, tmp_path, capsys, mode):
+    """Each output is corrupted and the run must rebuild it or refuse with one line.  In the
+    suite each file meets one of the three modes in turn (file k: mode k mod 3), so every file and
+    every mode is covered; ``ECHIDNA_SIM_EXHAUSTIVE=1`` tries every file in every mode."""
     config, out0 = base
     files = _outputs(out0)
     assert len(files) >= 25, files  # seven stages' outputs and records, run.json, report.html
     outcome = {"rebuilt": 0, "refused": 0}
     for k, rel in enumerate(files):
+        if not EXHAUSTIVE and FAULT_MODES[k % len(FAULT_MODES)] != mode:
+            continue
         out = tmp_path / f"f{k}"
         shutil.copytree(out0, out)
         bad = _corrupt(out / rel, mode)
@@ -677,7 +688,7 @@ def test_fault_injection_every_output_is_rebuilt_or_refused(base, tmp_path, caps
         outcome["rebuilt"] += 1
         shutil.rmtree(out)
     with capsys.disabled():
-        print(f"\n{mode}: {len(files)} files, {outcome}")
+        print(f"\n{mode}: {sum(outcome.values())} of {len(files)} files, {outcome}")
 
 
 # the artifacts only `run` reads: a content fault with its digest re-recorded (so that only the
@@ -740,6 +751,8 @@ def test_run_readers_catch_what_digests_cannot(base, tmp_path, capsys, stage, fn
             artifacts.read_check(out / stage, artifacts.read_positioning(out / "position-field"))
     assert fname in str(exc.value) and column in str(exc.value), str(exc.value)
     assert "\n" not in str(exc.value)
+    if fault != next(iter(RUN_FAULTS[(stage, fname)])) and not EXHAUSTIVE:
+        return  # the rebuild is the same for any fault the reader catches: once per stage
     rc, text, _ = _cli(["run", config, "--out", out, "--no-progress"], capsys)
     assert rc == 0
     assert f"stage {stage}: its outputs do not verify" in text, text

@@ -238,3 +238,27 @@ def test_a_tiles_file_of_five_dithered_pointings(tmp_path, capsys):
                  str(tmp_path / "targets.fits"), "--tiles", str(tiles), "--passes", "3",
                  "--out", str(tmp_path / "x")]) == 2  # fmt: skip
     assert "--passes is 3 but the tiles file" in capsys.readouterr().err
+
+
+def test_run_configuration_takes_the_centre_and_a_tiles_file(tmp_path):
+    from echidna_sim.pipeline.plan import allocation_config
+    from echidna_sim.pipeline.run_config import load_run_config
+
+    _survey().write(tmp_path / "targets.fits")
+    _tiles(tmp_path, [(1, 150.0, 2.0, 0, 0.0), (2, 150.01, 2.0, 1, 0.0)])
+    text = '[catalog]\nsource = "targets.fits"\ntiles = "tiles.ecsv"\npriority = "strict"\n'
+    (tmp_path / "run.toml").write_text(text)
+    cfg = load_run_config(tmp_path / "run.toml")
+    assert cfg["catalog"]["tiles"] == str((tmp_path / "tiles.ecsv").resolve())
+    acfg = allocation_config(cfg)
+    assert acfg.priority == "strict" and acfg.tiles == cfg["catalog"]["tiles"]
+    for extra, message in (
+        ("[positioner]\npasses = 3\n", r"passes = 3 but \[catalog\] tiles has 2 pointings"),
+        ("ra_cen = 150.0\n", "ra_cen and dec_cen go together"),
+    ):
+        (tmp_path / "bad.toml").write_text(text + extra)
+        with pytest.raises(InputError, match=message):
+            load_run_config(tmp_path / "bad.toml")
+    (tmp_path / "mock.toml").write_text('[catalog]\nsource = "desi-mock"\ntiles = "tiles.ecsv"\n')
+    with pytest.raises(InputError, match="tiles needs a catalogue file on the sky"):
+        load_run_config(tmp_path / "mock.toml")
