@@ -28,6 +28,7 @@ __all__ = [
     "lp_bound",
     "exact_optimum",
     "lexicographic_optimum",
+    "level_optimum_given",
     "constraint_matrix",
 ]
 
@@ -205,3 +206,30 @@ def lexicographic_optimum(
         highs.append(np.array([np.inf]))
     return {"observations_by_level": out, "optimal": optimal,
             "seconds": time.perf_counter() - t0}  # fmt: skip
+
+
+def level_optimum_given(
+    cands: Candidates,
+    conf: Conflicts,
+    numobs: np.ndarray,
+    level: np.ndarray,
+    k: int,
+    chosen: np.ndarray,
+    time_limit_s: float = 300.0,
+) -> int:
+    """By MILP: the most observations of level ``k`` with the ``chosen`` candidates (indices) of
+    the levels above it kept: the problem the strict rule's annealing of level ``k`` faces."""
+    cand_level = np.asarray(level)[cands.target]
+    a, ub, xu = constraint_matrix(cands, conf, numobs)
+    lo = np.zeros(cands.n)
+    kept = np.zeros(cands.n, bool)
+    kept[np.asarray(chosen, np.int64)] = True
+    lo[kept & (cand_level < k)] = 1.0
+    res = milp(
+        -(cand_level == k).astype(float),
+        constraints=LinearConstraint(a, -np.inf, ub),
+        integrality=np.ones(cands.n),
+        bounds=Bounds(lo, xu),
+        options={"time_limit": float(time_limit_s), "mip_rel_gap": 0.0},
+    )
+    return 0 if res.x is None else int(round(-res.fun))

@@ -16,9 +16,7 @@ or astropy Tables, with the columns survey target files have (names in any case)
 from __future__ import annotations
 
 import dataclasses
-import warnings
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -29,12 +27,12 @@ from .positioner import Positioner
 from .sky import (
     PROJECTION_POLY,
     PROJECTION_TAN,
-    TABLE_FORMATS,
     Pointing,
     Sky,
     field_centre,
     sky_to_mm,
 )
+from .table_files import read_table_file
 
 __all__ = ["Catalog", "poisson_catalog", "read_catalog", "NUMOBS_COLUMNS"]
 
@@ -257,19 +255,7 @@ def _table(source):
 
     if isinstance(source, Table):
         return source, "catalogue table"
-    path = Path(source)
-    if not path.is_file():
-        raise InputError(f"{path}: no such catalogue file")
-    fmt = TABLE_FORMATS.get(path.suffix.lower())
-    if fmt is None:
-        raise InputError(f"{path}: unknown catalogue format (use .fits, .ecsv or .csv)")
-    try:
-        with warnings.catch_warnings():  # a truncated file: the error below is the one line
-            warnings.simplefilter("ignore")
-            tab = Table.read(path, format=fmt)
-    except Exception as exc:  # astropy raises many kinds; the user needs one line
-        raise InputError(f"{path}: cannot read catalogue: {str(exc).splitlines()[0]}") from None
-    return tab, str(path)
+    return read_table_file(source, "catalogue"), str(source)
 
 
 def _column_reader(tab, cols, where):

@@ -20,13 +20,12 @@ type may observe; a target goes to every type its class allows.
 from __future__ import annotations
 
 import functools
-import io
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import InputError
+from .table_files import TABLE_FORMATS, read_table_file
 
 __all__ = [
     "FIDUCIAL",
@@ -44,7 +43,7 @@ __all__ = [
 
 FIDUCIAL = "Fiducial"  # the SPINE_TYPE of a fixed fiducial in a homes table (a reserved name)
 FIELD_SHAPES = ("square", "circle", "hull")
-HOMES_FORMATS = {".fits": "fits", ".fit": "fits", ".ecsv": "ascii.ecsv", ".csv": "ascii.csv"}
+HOMES_FORMATS = TABLE_FORMATS  # a homes table is read as any table the user gives
 _TOL = 1e-9  # mm: a point on the boundary is inside
 
 
@@ -177,22 +176,7 @@ def read_homes_table(data: bytes, source: str, type_names: tuple[str, ...]) -> H
 
 @functools.lru_cache(maxsize=16)
 def _read(data: bytes, source: str, type_names: tuple[str, ...]) -> HomesTable:
-    from astropy.table import Table  # heavy: only when a homes table is used
-
-    suffix = "." + source.rsplit(".", 1)[-1].lower() if "." in source else ""
-    fmt = HOMES_FORMATS.get(suffix)
-    if fmt is None:
-        raise InputError(f"{source}: unknown homes table format (use .fits, .ecsv or .csv)")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            if fmt == "fits":
-                tab = Table.read(io.BytesIO(data), format=fmt)
-            else:
-                tab = Table.read(data.decode("utf-8").splitlines(), format=fmt)
-    except Exception as exc:  # astropy raises many kinds; the user needs one line
-        first = (str(exc).splitlines() or [type(exc).__name__])[0]
-        raise InputError(f"{source}: cannot read homes table: {first}") from None
+    tab = read_table_file(source, "homes table", data=data)
     if len(tab) == 0:
         raise InputError(f"{source}: homes table has no rows")
     tab.convert_bytestring_to_unicode()  # FITS strings are bytes

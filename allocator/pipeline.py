@@ -213,7 +213,7 @@ def run_allocation(
     t = time.perf_counter()
     pos = resolve_positioner(cfg)
     field_deg = pos.field_deg if cfg.field_deg is None else cfg.field_deg
-    tiles = None if catalog_table is not None and cfg.tiles is None else resolve_tiles(cfg)
+    tiles = resolve_tiles(cfg)
     passes = _passes(cfg, pos, tiles)
     rng = np.random.default_rng(cfg.seed)
     homes = build_homes(pos, field_deg, passes, rng, disabled=list(cfg.disabled))
@@ -231,8 +231,8 @@ def run_allocation(
         cat = read_catalog(source, pos, centre=cfg.centre, tiles=tiles)
     notes = list(cat.notes)
     if cat.subpriority is not None and cfg.priority == "weight":
-        notes.append("SUBPRIORITY is not used by --priority weight (the paper's merit); "
-                     "--priority strict breaks ties with it")  # fmt: skip
+        notes.append("SUBPRIORITY is not used by the 'weight' priority rule (the paper's merit); "
+                     "the 'strict' rule breaks ties with it")  # fmt: skip
     timings["catalogue"] = time.perf_counter() - t
     estimate = _estimate(cfg, pos, homes, cat.n_targets)
     check_memory(estimate, max_memory_gb)
@@ -345,7 +345,7 @@ def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult)
     if values.size > 1:  # what each PRIORITY got: the strict rule's objective, level by level
         made = np.minimum(result.nobs, cat.numobs)
         table["by_priority"] = {
-            f"{v:g}": {
+            _priority_key(v): {
                 "targets": int(np.count_nonzero(level == k)),
                 "observations_desired": int(cat.numobs[level == k].sum()),
                 "observations_made": int(made[level == k].sum()),
@@ -354,6 +354,11 @@ def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult)
             for k, v in enumerate(values)
         }
     return table
+
+
+def _priority_key(value: float) -> str:
+    """A PRIORITY as summary.json names it: exact ("3400", "2.5"), never rounded."""
+    return str(int(value)) if float(value).is_integer() else repr(float(value))
 
 
 def _bounds(cfg, cands, conf, cat, yields, type_names) -> dict:

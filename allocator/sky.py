@@ -19,7 +19,6 @@ and the FITS headers.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,17 +26,11 @@ import numpy as np
 
 from .errors import InputError
 from .params import ParameterError
+from .table_files import read_table_file
 
 __all__ = ["Pointing", "Sky", "read_tiles", "field_centre", "check_polynomial", "sky_to_mm",
-           "mm_to_sky", "TABLE_FORMATS"]  # fmt: skip
+           "mm_to_sky"]  # fmt: skip
 
-TABLE_FORMATS = {
-    ".fits": "fits",
-    ".fit": "fits",
-    ".fz": "fits",
-    ".ecsv": "ascii.ecsv",
-    ".csv": "ascii.csv",
-}
 PROJECTION_TAN = "TAN"  # gnomonic, the central plate scale
 PROJECTION_POLY = "RADIAL-POLYNOMIAL"  # the design's r(theta)
 NEWTON_TOL_DEG = 1e-13
@@ -233,21 +226,8 @@ def read_tiles(path: str | Path) -> tuple[Pointing, ...]:
 
     Passes are ordered by PASS (any numbering, e.g. DESI's from 0); the first is pass 1.
     """
-    from astropy.table import Table
-
-    path = Path(path)
     where = str(path)
-    if not path.is_file():
-        raise InputError(f"{where}: no such tiles file")
-    fmt = TABLE_FORMATS.get(path.suffix.lower())
-    if fmt is None:
-        raise InputError(f"{where}: unknown tiles format (use .fits, .ecsv or .csv)")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            tab = Table.read(path, format=fmt)
-    except Exception as exc:  # astropy raises many kinds; the user needs one line
-        raise InputError(f"{where}: cannot read tiles: {str(exc).splitlines()[0]}") from None
+    tab = read_table_file(path, "tiles")
     cols = {c.upper(): c for c in tab.colnames}
     missing = [c for c in ("TILEID", "RA", "DEC", "PASS") if c not in cols]
     if missing:

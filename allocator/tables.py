@@ -60,7 +60,7 @@ SCHEMAS = {
     ),
     "homes.fits": (
         Col("PASS"), Col("SPINE"), Col("SPINE_TYPE"), Col("HOME_X_MM", "mm"),
-        Col("HOME_Y_MM", "mm"), Col("DISABLED"),
+        Col("HOME_Y_MM", "mm"), Col("DISABLED"), Col("SPINE_ID", optional=True),
     ),
     "candidates.fits": (Col("PASS"), Col("SPINE"), Col("TARGETID"), Col("TILT"), Col("WEIGHT")),
 }  # fmt: skip
@@ -226,6 +226,8 @@ def allocation_tables(run: AllocationRun) -> dict:
             "DISABLED": np.tile(homes.disabled, n_p),
         }
     )
+    if homes.spine_id is not None:  # a homes table's own names of its spines (holes)
+        homes_t["SPINE_ID"] = np.tile(np.asarray(homes.spine_id).astype(str), n_p)
     cand_t = Table(
         {
             "PASS": (cands.pass_index + 1).astype(np.int16),

@@ -21,10 +21,9 @@ import time
 
 import numpy as np
 from astropy.table import Table
-from scipy.optimize import Bounds, LinearConstraint, milp
 
 from allocator import AllocationConfig, AnnealSettings, run_allocation
-from allocator.bounds import constraint_matrix, lexicographic_optimum
+from allocator.bounds import level_optimum_given, lexicographic_optimum
 from allocator.priority import priority_levels
 
 RA0, DEC0 = 150.0, 2.0
@@ -45,16 +44,8 @@ def catalogue(seed: int, n: int, half_deg: float, numobs_max: int) -> Table:
 
 
 def given_above(run, level, k) -> int:
-    c = run.candidates
-    cl = level[c.target]
-    a, ub, xu = constraint_matrix(c, run.conflicts, run.catalog.numobs)
-    lo = np.zeros(c.n)
-    chosen = np.zeros(c.n, bool)
-    chosen[run.chosen] = True
-    lo[chosen & (cl < k)] = 1.0
-    res = milp(-(cl == k).astype(float), constraints=LinearConstraint(a, -np.inf, ub),
-               integrality=np.ones(c.n), bounds=Bounds(lo, xu))  # fmt: skip
-    return int(round(-res.fun))
+    return level_optimum_given(run.candidates, run.conflicts, run.catalog.numobs, level, k,
+                               run.chosen)  # fmt: skip
 
 
 def config(priority: str, field_deg: float, seed: int, trials: float) -> AllocationConfig:

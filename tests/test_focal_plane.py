@@ -173,6 +173,8 @@ def _check_wok(folder, pos, homes):
     rules = {s.name: s.classes for s in pos.spine_types}
     assert all(cls[i] in rules[s] for i, s in zip(a["TARGETID"], a["SPINE_TYPE"], strict=True))
     assert {"APOGEE", "BOSS"} <= {cls[i] for i in a["TARGETID"]}
+    ids = np.asarray(alloc.homes["SPINE_ID"])  # the wok's own hole names
+    assert ids[0] == "R-13C1" and len(set(ids[: homes.n_spines])) == homes.n_spines
 
 
 def test_the_sdss_v_wok_allocates_from_the_command_line(tmp_path):

@@ -6,10 +6,9 @@ import json
 import numpy as np
 import pytest
 from astropy.table import Table
-from scipy.optimize import Bounds, LinearConstraint, milp
 
 from allocator import AllocationConfig, AnnealSettings, run_allocation
-from allocator.bounds import constraint_matrix, lexicographic_optimum
+from allocator.bounds import level_optimum_given, lexicographic_optimum
 from allocator.priority import priority_levels
 
 RA0, DEC0 = 150.0, 2.0
@@ -48,18 +47,10 @@ def _counts(run, level):
 
 
 def _optimum_given_above(run, level, k):
-    """MILP: the most observations of level k with the run's own assignments of the levels
-    above it kept (the level-by-level optimum that the annealer's level k faces)."""
-    c = run.candidates
-    cand_level = level[c.target]
-    a, ub, xu = constraint_matrix(c, run.conflicts, run.catalog.numobs)
-    lo = np.zeros(c.n)
-    above = np.zeros(c.n, bool)
-    above[run.chosen] = True
-    lo[above & (cand_level < k)] = 1.0
-    res = milp(-(cand_level == k).astype(float), constraints=LinearConstraint(a, -np.inf, ub),
-               integrality=np.ones(c.n), bounds=Bounds(lo, xu))  # fmt: skip
-    return int(round(-res.fun))
+    """The most observations of level k with the run's own assignments of the levels above it
+    kept (the level-by-level optimum that the annealer's level k faces)."""
+    return level_optimum_given(run.candidates, run.conflicts, run.catalog.numobs, level, k,
+                               run.chosen)  # fmt: skip
 
 
 def test_each_level_reaches_its_level_by_level_optimum():
