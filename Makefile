@@ -16,8 +16,8 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/echidna-sim run models/run/demo.toml --out $(DEMO_OUT)
 
-test: $(STAMP)
-	$(BIN)/python -m pytest -q
+test: $(STAMP)  # both cores: one pytest worker each, a module's tests on one worker
+	$(BIN)/python -m pytest -q -n 2 --dist loadscope
 
 lint: $(STAMP)
 	$(BIN)/ruff check allocator echidna_sim scripts tests
