@@ -80,7 +80,7 @@ class AllocationConfig:
     ra_cen_deg: float | None = param(None, "field centre RA (default: the tiles file's, the "
                                      "catalogue header's, or the targets' mean)", unit="deg",
                                      ge=-360, le=360, flag="--ra-cen")  # fmt: skip
-    dec_cen_deg: float | None = param(None, "field centre Dec (with --ra-cen)", unit="deg",
+    dec_cen_deg: float | None = param(None, "field centre Dec (given with its RA)", unit="deg",
                                       ge=-90, le=90, flag="--dec-cen")  # fmt: skip
     tiles: str | None = param(
         None,

@@ -65,7 +65,7 @@ def test_each_level_reaches_its_level_by_level_optimum():
     for k in range(len(got)):  # each level: the optimum given the levels above it
         assert got[k] == _optimum_given_above(run, level, k), k
     # and never more than the unconditional level-by-level optimum allows
-    assert got <= lex["observations_by_level"] or got[0] < lex["observations_by_level"][0]
+    assert got <= lex["observations_by_level"]  # lexicographically
 
 
 def test_no_lower_priority_target_displaces_an_available_higher_one():
