@@ -9,7 +9,8 @@ compared with
 * the unconditional level-by-level optimum (``bounds.lexicographic_optimum``: the levels above
   may take any of their optimal arrangements).
 
-Also the time of strict against weight on a larger field.  Prints one line per seed and a summary.
+Also weight against strict on a field where they differ most, and their time on a larger field.
+Prints one line per seed and a summary.
 
     python scripts/validate_strict_priority.py [--seeds 6] [--trials 20000] [--numobs-max 1]
 """
@@ -17,6 +18,7 @@ Also the time of strict against weight on a larger field.  Prints one line per s
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -55,6 +57,33 @@ def config(priority: str, field_deg: float, seed: int, trials: float) -> Allocat
                             lp=False)  # fmt: skip
 
 
+def contrast() -> None:
+    """weight against strict where they differ most: a 1 deg field, 5 passes, half the targets
+    PRIORITY 3000 wanting one observation, half 3400 wanting four."""
+    rng = np.random.default_rng(11)
+    n = 6000
+    priority = rng.choice([3000, 3400], n)
+    table = Table(
+        {
+            "TARGETID": (39627745724400000 + np.arange(n)).astype(np.int64),
+            "RA": RA0 + rng.uniform(-0.5, 0.5, n) / np.cos(np.radians(DEC0)),
+            "DEC": DEC0 + rng.uniform(-0.5, 0.5, n),
+            "PRIORITY": priority,
+            "SUBPRIORITY": rng.uniform(0, 1, n),
+            "NUMOBS_MORE": np.where(priority == 3400, 4, 1),
+        }
+    )
+    for rule in ("weight", "strict"):
+        cfg = dataclasses.replace(config(rule, 1.0, 1, 1e4), passes=5)
+        run = run_allocation(cfg, catalog_table=table)
+        parts = []
+        for key, v in run.yields["by_priority"].items():
+            obs = 100.0 * v["observations_made"] / v["observations_desired"]
+            done = 100.0 * v["targets_complete"] / v["targets"]
+            parts.append(f"PRIORITY {key}: {obs:.1f}% of observations, {done:.1f}% complete")
+        print(f"{rule}: " + "; ".join(parts) + f" (anneal {run.timings_s['anneal']:.1f} s)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=6)
@@ -86,6 +115,7 @@ def main() -> int:
         f"observations below the level-by-level optimum, all levels: {gap} of {want} "
         f"({100.0 * gap / max(want, 1):.1f}%)"
     )
+    contrast()
     table = catalogue(99, 40000, args.timing_field_deg / 2, 3)
     for priority in ("weight", "strict", "weight", "strict"):  # the second pair: JIT compiled
         t0 = time.perf_counter()
