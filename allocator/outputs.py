@@ -27,7 +27,6 @@ from .tables import (
     design_cards,
     header_cards,
     package_version,
-    sky_of,
     unit_of,
 )
 
@@ -170,7 +169,7 @@ def summary_dict(run: AllocationRun) -> dict:
         "strategy": run.strategy,
         "priority_levels": run.priority_levels,
         "notes": list(run.notes),
-        "sky": sky_of(run),
+        "sky": run.sky,
         "resources_estimated": None if run.resources is None else run.resources.to_dict(),
         "versions": package_versions(),
     }

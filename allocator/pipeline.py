@@ -114,10 +114,14 @@ class AllocationRun:
     timings_s: dict
     strategy: list | None = None  # the survey's stages, for mock catalogues with outcomes
     resources: ResourceEstimate | None = None  # the estimate checked before building
-    # the sky frame, when the catalogue is on the sky: centre, projection, its source, tiles
-    sky: dict | None = None
     notes: tuple[str, ...] = ()  # one-line notices for the user, also in summary.json
     priority_levels: list | None = None  # the strict rule's record per PRIORITY level
+
+    @property
+    def sky(self) -> dict | None:
+        """The sky frame, when the catalogue is on the sky: centre, projection, where the centre
+        came from, the tiles (``allocator.sky.Sky.to_dict``); None otherwise."""
+        return None if self.catalog.sky is None else self.catalog.sky.to_dict()
 
     @property
     def chosen(self) -> np.ndarray:
@@ -262,9 +266,8 @@ def run_allocation(
     t = time.perf_counter()
     bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
     timings["bounds"] = time.perf_counter() - t
-    sky = None if cat.sky is None else cat.sky.to_dict()
     return AllocationRun(
-        cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, None, estimate, sky,
+        cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, None, estimate,
         tuple(notes), levels,
     )  # fmt: skip
 

@@ -155,7 +155,7 @@ def anneal_strict(
         if k > 0:  # the same level again, with the targets above free to change fibres
             other = _rearranged(cands, conf, cat, level, k, state, disabled_fibre, weight, pick,
                                 merit, settings, seed)  # fmt: skip
-            if other is not None and _better(other, state, level, k, cat.n_targets):
+            if other is not None and _better(other, state, level, k):
                 state = other
                 record["rearranged"] = True
         chosen = state.chosen_mask()
@@ -173,14 +173,14 @@ def anneal_strict(
     return result, records
 
 
-def _counts(state: MoveState, level: np.ndarray, k: int, n_targets: int) -> list[int]:
+def _counts(state: MoveState, level: np.ndarray, k: int) -> list[int]:
     made = np.minimum(state.nobs, state.numobs)
     return [int(made[level == j].sum()) for j in range(k + 1)]
 
 
-def _better(a: MoveState, b: MoveState, level, k, n_targets) -> bool:
+def _better(a: MoveState, b: MoveState, level, k) -> bool:
     """``a``'s counts of levels 0..k beat ``b``'s lexicographically."""
-    return _counts(a, level, k, n_targets) > _counts(b, level, k, n_targets)
+    return _counts(a, level, k) > _counts(b, level, k)
 
 
 def _rearranged(cands, conf, cat, level, k, state, disabled_fibre, weight, pick, merit, settings,

@@ -50,6 +50,10 @@ class MoveState:
             self.blocked[self.idx[self.ptr[v] : self.ptr[v + 1]]] += 1
         self.nobs = np.bincount(self.target[chosen], minlength=self.numobs.size)
         self.log: list[tuple[int, int]] = []
+        # the candidates of each target, contiguous: by_target[target_ptr[t]:target_ptr[t + 1]]
+        self.by_target = np.argsort(self.target, kind="stable")
+        counts = np.bincount(self.target, minlength=self.numobs.size)
+        self.target_ptr = np.concatenate([[0], np.cumsum(counts)])
 
     def neighbours(self, v: int) -> np.ndarray:
         return self.idx[self.ptr[v] : self.ptr[v + 1]]
@@ -190,11 +194,6 @@ def _promising(s: MoveState, k: int) -> np.ndarray:
 def improve_level(s: MoveState, k: int, depth: int = 1, max_sweeps: int = 3) -> tuple[int, int]:
     """Promote and reroute level ``k``'s incomplete targets until no move helps; returns
     ``(promotions, reroutes)``."""
-    if not hasattr(s, "by_target"):
-        order = np.argsort(s.target, kind="stable")
-        s.by_target = order
-        counts = np.bincount(s.target, minlength=s.numobs.size)
-        s.target_ptr = np.concatenate([[0], np.cumsum(counts)])
     promotions = reroutes = 0
     for _ in range(max_sweeps):
         moved = False

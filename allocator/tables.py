@@ -25,7 +25,6 @@ __all__ = [
     "package_version",
     "design_cards",
     "header_cards",
-    "sky_of",
     "target_sky_deg",
     "allocation_tables",
 ]
@@ -85,31 +84,20 @@ def design_cards(name: str | None, digest: str | None) -> dict:
     return {"DESIGN": str(name or "")[:68], "DESIGNSH": str(digest or "")}
 
 
-def sky_of(run: AllocationRun) -> dict | None:
-    """The sky frame of ``run`` (``AllocationRun.sky``, else its catalogue's), or None."""
-    if getattr(run, "sky", None) is not None:
-        return run.sky
-    sky = getattr(run.catalog, "sky", None)
-    return sky.to_dict() if sky is not None else None
-
-
 def target_sky_deg(run: AllocationRun) -> tuple[np.ndarray, np.ndarray]:
-    """(RA, Dec) of every target, deg: the catalogue's, else derived from the focal plane
-    through the sky frame's centre, else NaN (a catalogue in mm with no sky frame)."""
+    """(RA, Dec) of every target, deg: the catalogue's, else derived from the focal plane through
+    its sky frame's first pointing, else NaN (a catalogue on the focal plane, Poisson, mocks)."""
     cat = run.catalog
-    if getattr(cat, "ra_deg", None) is not None and getattr(cat, "dec_deg", None) is not None:
+    if cat.ra_deg is not None:
         return np.asarray(cat.ra_deg, float), np.asarray(cat.dec_deg, float)
-    sky = sky_of(run)
-    if not sky or sky.get("ra_cen_deg") is None or sky.get("dec_cen_deg") is None:
+    if cat.sky is None:
         return np.full(cat.n_targets, np.nan), np.full(cat.n_targets, np.nan)
-    from .sky import PROJECTION_POLY, Pointing, mm_to_sky
+    from .sky import PROJECTION_POLY, mm_to_sky
 
     pos = run.positioner
-    poly = getattr(pos, "radial_polynomial_mm", None) or None
-    centre = Pointing(float(sky["ra_cen_deg"]), float(sky["dec_cen_deg"]),
-                      float(sky.get("pa_deg") or 0.0))  # fmt: skip
-    poly = poly if sky.get("projection") == PROJECTION_POLY else None
-    return mm_to_sky(cat.x_mm, cat.y_mm, centre, pos.plate_scale_mm_per_arcsec, poly)
+    poly = (pos.radial_polynomial_mm or None) if cat.sky.projection == PROJECTION_POLY else None
+    return mm_to_sky(cat.x_mm, cat.y_mm, cat.sky.pointings[0], pos.plate_scale_mm_per_arcsec,
+                     poly)  # fmt: skip
 
 
 def header_cards(design: str | None, digest: str | None, seed: int | None = None,
@@ -211,9 +199,9 @@ def allocation_tables(run: AllocationRun) -> dict:
             "DEC": dec,
         }
     )
-    if getattr(cat, "subpriority", None) is not None:
+    if cat.subpriority is not None:
         targets["SUBPRIORITY"] = np.asarray(cat.subpriority, float)
-    if getattr(cat, "obsconditions", None) is not None:
+    if cat.obsconditions is not None:
         targets["OBSCONDITIONS"] = np.asarray(cat.obsconditions, np.int64)
     n_s, n_p = homes.n_spines, homes.n_passes
     homes_t = Table(
@@ -243,7 +231,7 @@ def allocation_tables(run: AllocationRun) -> dict:
         "homes.fits": homes_t,
         "candidates.fits": cand_t,
     }
-    cards = header_cards(run.positioner.name, run.positioner.digest, run.config.seed, sky_of(run))
+    cards = header_cards(run.positioner.name, run.positioner.digest, run.config.seed, run.sky)
     for name, table in tables.items():
         _with_units(name, table).meta.update(cards)
     return tables

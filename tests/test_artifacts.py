@@ -248,11 +248,13 @@ def test_a_focal_plane_catalogue_under_a_sky_frame_gets_ra_dec(made):
     import dataclasses
 
     from allocator.outputs import allocation_tables
-    from allocator.sky import Pointing, sky_to_mm
+    from allocator.sky import Pointing, Sky, sky_to_mm
 
     _, run, _ = made
-    sky = {"ra_cen_deg": 210.0, "dec_cen_deg": -30.0, "projection": "TAN"}
-    tables = allocation_tables(dataclasses.replace(run, sky=sky))
+    sky = Sky((Pointing(210.0, -30.0),), "given", "TAN")
+    tables = allocation_tables(
+        dataclasses.replace(run, catalog=dataclasses.replace(run.catalog, sky=sky))
+    )
     t = tables["targets.fits"]
     scale = run.positioner.plate_scale_mm_per_arcsec
     x, y = sky_to_mm(np.asarray(t["RA"]), np.asarray(t["DEC"]), Pointing(210.0, -30.0), scale)
