@@ -33,16 +33,19 @@ def _hull_max(cx, cy, r, n, stop):
             if best >= stop:
                 return best
         for m in range(k + 1, n):
-            # candidates 2 and 3: the two angles where sinusoids k and m cross
+            # candidates 2 and 3: the two unit vectors u where sinusoids k and m cross,
+            # (c_k - c_m) . u = r_k - r_m, found without trigonometry
             wx, wy = cx[k] - cx[m], cy[k] - cy[m]
             w = np.hypot(wx, wy)
             dr = r[k] - r[m]
             if w > 0.0 and abs(dr) <= w:
-                base = np.arctan2(wy, wx)
-                half = np.arccos(dr / w)
+                ex, ey = wx / w, wy / w
+                along = dr / w
+                across = np.sqrt(max(0.0, 1.0 - along * along))
                 for sgn in (-1.0, 1.0):
-                    a = base + sgn * half
-                    best = max(best, _lower_envelope(cx, cy, r, n, np.cos(a), np.sin(a)))
+                    ux = ex * along - sgn * ey * across
+                    uy = ey * along + sgn * ex * across
+                    best = max(best, _lower_envelope(cx, cy, r, n, ux, uy))
                     if best >= stop:
                         return best
     if best == -np.inf:
@@ -83,6 +86,13 @@ def regions_conflict(regions, bounds, a, b, ph, dhx, dhy, clearance, buf_x, buf_
     lo = np.hypot(px, py)
     if lo - (bounds[a, ph, 2] + bounds[b, ph, 2]) >= clearance:
         return False
+    return _exact_conflict(regions, a, b, ph, dhx, dhy, clearance, px, py, lo, buf_x, buf_y, buf_r)
+
+
+@njit
+def _exact_conflict(regions, a, b, ph, dhx, dhy, clearance, px, py, lo, buf_x, buf_y, buf_r):
+    """The exact test once the prefilter has passed; (px, py) is the prefilter's closest point
+    and ``lo`` its distance from the origin."""
     n = 0
     for k in range(2):
         for m in range(2):
@@ -93,6 +103,10 @@ def regions_conflict(regions, bounds, a, b, ph, dhx, dhy, clearance, buf_x, buf_
     if buf_x[0] != dhx or buf_y[0] != dhy or buf_r[0] != 0.0:
         buf_x[n], buf_y[n], buf_r[n] = dhx, dhy, 0.0  # in phase 1 it is disc 0 already
         n += 1
+    for k in range(n):
+        # the hull holds each disc, so a disc nearer than the clearance settles a conflict
+        if np.hypot(buf_x[k], buf_y[k]) - buf_r[k] < clearance:
+            return True
     if lo > 0.0:
         # a likely separating direction first: towards the prefilter's closest point
         if _lower_envelope(buf_x, buf_y, buf_r, n, px / lo, py / lo) >= clearance:
@@ -137,8 +151,19 @@ def envelope_conflict_pairs(
                         continue  # two parked spines never collide
                     hit = False
                     for ph in range(2):
-                        if regions_conflict(
-                            regions, bounds, a, b, ph, dhx, dhy, clearance, bx, by, br
+                        # the prefilter of ``regions_conflict``, inline: a call per pair costs
+                        # more than the test (array arguments are reference counted)
+                        sx, sy = _segment_closest_to_origin(
+                            dhx,
+                            dhy,
+                            bounds[a, ph, 0] - bounds[b, ph, 0],
+                            bounds[a, ph, 1] - bounds[b, ph, 1],
+                        )
+                        lo = np.hypot(sx, sy)
+                        if lo - (bounds[a, ph, 2] + bounds[b, ph, 2]) >= clearance:
+                            continue
+                        if _exact_conflict(
+                            regions, a, b, ph, dhx, dhy, clearance, sx, sy, lo, bx, by, br
                         ):
                             hit = True
                             break

@@ -33,7 +33,15 @@ from .conflicts import Conflicts
 from .merit import MeritModel
 from .params import ParameterError, check_fields, param
 
-__all__ = ["AnnealSettings", "AnnealResult", "anneal", "Problem", "make_problem", "rng_state"]
+__all__ = [
+    "AnnealSettings",
+    "AnnealResult",
+    "MOVE_SETS",
+    "anneal",
+    "Problem",
+    "make_problem",
+    "rng_state",
+]
 
 CHUNK_TRIALS = 1 << 24
 
@@ -42,30 +50,56 @@ BETA_END_PLAIN = 10.0
 BETA_END_REASSIGN = 20.0
 
 
+# the move sets: 'paper' the paper's assign/de-assign trials and schedule (footnote 2's
+# reassignment only with ``reassign``); 'reassign' adds direct reassignment; 'chains' (the default)
+# is 'reassign' at a short schedule followed by ejection chains and the exact window polish
+# (``polish``), which measured nearest the optimum in the least time (docs/performance.md)
+MOVE_SETS = ("chains", "reassign", "paper")
+TRIALS_PER_SP = {"paper": 1e5, "reassign": 1e5, "chains": 300.0}
+
+
 @dataclass(frozen=True)
 class AnnealSettings:
-    """trials_per_sp: trials per fibre (the paper: 10^5); beta_end: final 1/T (see module).
+    """moves: the move set (``MOVE_SETS``); trials_per_sp: trials per fibre (None: the move
+    set's default, the paper's 10^5 for 'paper' and 'reassign'); beta_end: final 1/T.
 
-    ``beta_end`` None means 10 for the paper's moves and 20 with ``reassign``: neutral
+    ``beta_end`` None means 10 for the paper's moves and 20 with reassignment: neutral
     reassignments keep the state mobile after de-assignments have frozen out, so a colder end
     still gains (measured by scripts/study_reassign.py).
     """
 
-    trials_per_sp: float = param(1e5, "annealing trials per spine x pass (the paper's 1e5)",
-                                 gt=0, le=1e9)  # fmt: skip
+    trials_per_sp: float | None = param(None, "annealing trials per spine x pass (default: "
+                                        "1e5, the paper's, for --moves paper and reassign; "
+                                        "300 for chains)", gt=0, le=1e9)  # fmt: skip
     beta_end: float | None = param(None, "final 1/T of the linear schedule (default 10, or 20 "
-                                   "with reassign)", gt=0)  # fmt: skip
-    reassign: bool = param(False, "allow direct reassignment moves (paper footnote 2)")
+                                   "with reassignment)", gt=0)  # fmt: skip
+    reassign: bool = param(False, "allow direct reassignment moves (paper footnote 2); "
+                           "implied by --moves reassign and chains")  # fmt: skip
+    moves: str = param("chains", "move set: chains (reassignment, then ejection chains and the "
+                       "exact window polish), reassign, or paper (the paper's moves and "
+                       "schedule)", choices=MOVE_SETS)  # fmt: skip
     quench: bool = True  # the final fill of fibres the schedule left parked
 
     def __post_init__(self):
         check_fields(self)
 
     @property
+    def trials(self) -> float:
+        """Trials per spine x pass, the default of the move set resolved."""
+        if self.trials_per_sp is not None:
+            return float(self.trials_per_sp)
+        return TRIALS_PER_SP[self.moves]
+
+    @property
+    def reassigns(self) -> bool:
+        """Whether the annealing makes reassignment moves."""
+        return self.reassign or self.moves != "paper"
+
+    @property
     def final_beta(self) -> float:
         if self.beta_end is not None:
             return float(self.beta_end)
-        return BETA_END_REASSIGN if self.reassign else BETA_END_PLAIN
+        return BETA_END_REASSIGN if self.reassigns else BETA_END_PLAIN
 
 
 @dataclass(frozen=True)
@@ -93,6 +127,7 @@ class AnnealResult:
     seconds: float
     beta_start: float
     beta_end: float
+    search: dict | None = None  # what the stages after the schedule did (``search.search``)
 
     def assigned(self, n_cand: int) -> np.ndarray:
         """Indices of the chosen candidates."""
@@ -133,9 +168,9 @@ def anneal(
     n_fibres = prob.fibre_ptr.size - 1
     n_cand = prob.cand_target.size
     sp = max(int(prob.active.size), 1)
-    n_total = max(int(round(settings.trials_per_sp * sp)), 1)
+    n_total = max(int(round(settings.trials * sp)), 1)
     if n_total >= 2**62:
-        raise ParameterError("trials_per_sp", f"{settings.trials_per_sp:g} gives too many trials")
+        raise ParameterError("trials_per_sp", f"{settings.trials:g} gives too many trials")
     beta0, beta1 = 1.0 / (1000.0 * sp), settings.final_beta
     choice = np.empty(n_fibres, dtype=np.int64)
     blocked = np.zeros(prob.conf_ptr.size - 1, dtype=np.int32)
@@ -155,7 +190,7 @@ def anneal(
                 n_total,
                 beta0,
                 beta1,
-                settings.reassign,
+                settings.reassigns,
                 prob.active,
                 prob.fibre_ptr,
                 prob.cand_target,

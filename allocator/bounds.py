@@ -20,6 +20,7 @@ from scipy import sparse
 from scipy.optimize import Bounds, LinearConstraint, linprog, milp
 from scipy.sparse.csgraph import maximum_flow
 
+from .arrays import unique_inverse
 from .candidates import Candidates
 from .conflicts import Conflicts
 
@@ -38,7 +39,7 @@ def max_flow_bound(cands: Candidates, numobs: np.ndarray, allowed: np.ndarray | 
     sel = np.ones(cands.n, bool) if allowed is None else allowed
     fib = cands.fibre[sel]
     key = cands.pass_index[sel].astype(np.int64) * numobs.size + cands.target[sel]
-    ukey, kinv = np.unique(key, return_inverse=True)
+    ukey, kinv = unique_inverse(key)
     n_f = cands.n_spines * cands.n_passes
     n_k, n_t = ukey.size, numobs.size
     src, sink = 0, 1 + n_f + n_k + n_t
@@ -233,3 +234,128 @@ def level_optimum_given(
         options={"time_limit": float(time_limit_s), "mip_rel_gap": 0.0},
     )
     return 0 if res.x is None else int(round(-res.fun))
+
+
+def spine_blocks(spine_xy_mm: np.ndarray, pitch_mm: float, usable: np.ndarray) -> np.ndarray:
+    """(G, 3) groups of up to three mutually neighbouring usable spines (-1 pads), greedily in
+    spine order: a triangle where one is free, else a pair, else the spine alone."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(spine_xy_mm)
+    near = tree.query_ball_point(spine_xy_mm, 1.05 * pitch_mm)
+    taken = ~np.asarray(usable, bool).copy()
+    groups = []
+    for s in range(spine_xy_mm.shape[0]):
+        if taken[s]:
+            continue
+        nb = [j for j in sorted(near[s]) if j != s and not taken[j]]
+        group = [s]
+        for a in nb:
+            common = [b for b in nb if b > a and b in set(near[a])]
+            if common:
+                group = [s, a, common[0]]
+                break
+        if len(group) == 1 and nb:
+            group = [s, nb[0]]
+        taken[group] = True
+        groups.append(group + [-1] * (3 - len(group)))
+    return np.asarray(groups, np.int64).reshape(-1, 3)
+
+
+def lagrangian_bound(
+    cands: Candidates,
+    conf: Conflicts,
+    numobs: np.ndarray,
+    weight: np.ndarray,
+    allowed: np.ndarray,
+    disabled: np.ndarray,
+    spine_xy_mm: np.ndarray,
+    pitch_mm: float,
+    lower_bound: float,
+    iterations: int = 60,
+    patience: int = 15,
+) -> dict:
+    """A certified upper bound on ``sum weight[c] x_c`` over every allocation (the merit, or the
+    observations with unit weights), from Lagrangian relaxation (module docstring of
+    ``_lagrange_kernel``).
+
+    The targets' capacities are priced by multipliers lambda_t >= 0; what is left splits into
+    blocks: the fibres of up to three mutually neighbouring spines in one pass (``spine_blocks``),
+    with every conflict inside a block kept and those between blocks dropped. For any lambda,
+    sum_t lambda_t N_t + sum_b (the block's best value of sum (w_c - lambda_t) x_c) bounds the
+    optimum from above (weak duality), so every iterate is a certified bound; lambda follows
+    Polyak subgradient steps towards ``lower_bound`` (the allocation found), and the least bound
+    met is returned, after ``iterations`` or ``patience`` iterations without a better one.
+    Conflicts across blocks are what the bound gives away.
+    """
+    from ._lagrange_kernel import best_blocks, block_compatibility
+
+    t0 = time.perf_counter()
+    n_c, n_s, n_p = cands.n, cands.n_spines, cands.n_passes
+    usable = ~np.asarray(disabled, bool)
+    groups = spine_blocks(spine_xy_mm, pitch_mm, usable)
+    # options: each fibre's live candidates, then its parked node
+    live = np.asarray(allowed, bool)
+    fibres = (np.arange(n_p)[:, None, None] * n_s + groups[None, :, :]).reshape(-1, 3)
+    fibres[np.repeat(groups[None], n_p, 0).reshape(-1, 3) < 0] = -1
+    # a flat list: block by block, fibre by fibre, live candidates then the parked node
+    parts = []
+    sizes = np.zeros((fibres.shape[0], 3), np.int64)
+    for b in range(fibres.shape[0]):
+        for i in range(3):
+            f = fibres[b, i]
+            if f < 0:
+                continue
+            c = np.arange(cands.fibre_ptr[f], cands.fibre_ptr[f + 1])
+            c = c[live[c]]
+            node = np.concatenate([c, [n_c + f]])
+            parts.append(node)
+            sizes[b, i] = node.size
+    opt_node = np.concatenate(parts).astype(np.int64) if parts else np.zeros(0, np.int64)
+    block_ptr = np.zeros((fibres.shape[0], 4), np.int64)
+    block_ptr[:, 1:] = np.cumsum(sizes, 1)
+    starts = np.concatenate([[0], np.cumsum(sizes.sum(1))[:-1]])
+    block_ptr += starts[:, None]
+    n0, n1, n2 = sizes[:, 0], sizes[:, 1], sizes[:, 2]
+    pair_ptr = np.concatenate([[0], np.cumsum(n0 * n1 + n0 * n2 + n1 * n2)]).astype(np.int64)
+    compat = block_compatibility(block_ptr, opt_node, pair_ptr, conf.ptr, conf.idx)
+    is_cand = opt_node < n_c
+    opt_target = np.where(is_cand, cands.target[np.minimum(opt_node, max(n_c - 1, 0))], -1)
+    opt_w = np.where(is_cand, np.asarray(weight, float)[np.minimum(opt_node, max(n_c - 1, 0))],
+                     0.0)  # fmt: skip
+    lam = np.zeros(numobs.size)
+    need = numobs.astype(float)
+    choice = np.empty((fibres.shape[0], 3), np.int64)
+    value = np.empty(fibres.shape[0])
+    best, best_it = np.inf, 0
+    theta, stall = 1.0, 0
+    history = []
+    for it in range(int(iterations)):
+        val = opt_w - np.where(is_cand, lam[np.maximum(opt_target, 0)], 0.0)
+        best_blocks(block_ptr, val, pair_ptr, compat, choice, value)
+        ub = float(lam @ need + value.sum())
+        history.append(ub)
+        if ub < best - 1e-12:
+            best, best_it, stall = ub, it, 0
+        else:
+            stall += 1
+            if stall % 5 == 0:
+                theta /= 2.0
+            if it - best_it >= patience:
+                break
+        picked = choice[choice >= 0]
+        picked = picked[is_cand[picked]]
+        g = need - np.bincount(opt_target[picked], minlength=numobs.size)
+        g = np.where((lam <= 0) & (g > 0), 0.0, g)  # the multiplier cannot go below zero
+        norm = float(g @ g)
+        if norm == 0.0 or best - lower_bound <= 1e-9 * max(1.0, abs(lower_bound)):
+            break
+        step = theta * max(ub - lower_bound, 1e-9) / norm
+        lam = np.maximum(lam - step * g, 0.0)
+    return {
+        "bound": best,
+        "iterations": len(history),
+        "best_iteration": best_it,
+        "blocks": int(fibres.shape[0]),
+        "seconds": time.perf_counter() - t0,
+    }

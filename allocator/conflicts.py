@@ -17,12 +17,14 @@ from scipy.spatial import cKDTree
 
 from ._conflict_kernels import exclusion_pairs
 from ._envelope_kernels import envelope_conflict_pairs
+from .arrays import unique_sorted
 from .candidates import Candidates
 from .catalog import Catalog
 from .envelopes import EnvelopeModel, candidate_regions, parked_regions
 from .errors import InputError
 from .lattice import Homes
 from .positioner import Positioner
+from .workers import map_threads
 
 __all__ = ["Conflicts", "build_conflicts"]
 
@@ -51,18 +53,24 @@ def build_conflicts(
     cands: Candidates,
     min_separation_mm: float,
     error_fraction: float,
+    workers: int = 1,
 ) -> Conflicts:
-    """Build exclusion (b) and, for tilting spines, envelope (c) conflicts."""
+    """Build exclusion (b) and, for tilting spines, envelope (c) conflicts.
+
+    ``workers`` threads share the envelope test (its kernel releases the GIL); the pairs are
+    merged and sorted, so the result does not depend on their number."""
     s, p, c = homes.n_spines, homes.n_passes, cands.n
     n_nodes = c + s * p
     ea, eb = _exclusion(cat, cands, min_separation_mm)
     envelope = None
     va = vb = np.zeros(0, np.int64)
     if pos.is_spine and c:
-        va, vb, envelope = _envelope(pos, homes, cat, cands, min_separation_mm, error_fraction)
+        va, vb, envelope = _envelope(
+            pos, homes, cat, cands, min_separation_mm, error_fraction, workers
+        )
     a = np.concatenate([ea, va])
     b = np.concatenate([eb, vb])
-    key = np.unique(a * n_nodes + b)
+    key = unique_sorted(a * n_nodes + b)
     a, b = key // n_nodes, key % n_nodes
     ptr, idx = _symmetric_csr(a, b, n_nodes)
     return Conflicts(ptr, idx, a, b, ea.size, va.size, envelope, min_separation_mm)
@@ -97,7 +105,13 @@ def _close_pairs(xy_mm: np.ndarray, min_sep: float) -> np.ndarray:
 
 
 def _envelope(
-    pos: Positioner, homes: Homes, cat: Catalog, cands: Candidates, min_sep: float, e: float
+    pos: Positioner,
+    homes: Homes,
+    cat: Catalog,
+    cands: Candidates,
+    min_sep: float,
+    e: float,
+    workers: int = 1,
 ):
     home = homes.home_xy_mm[cands.pass_index, cands.spine]
     creg, cbnd = candidate_regions(home, cat.xy_of(cands.pass_index, cands.target), e)
@@ -116,24 +130,31 @@ def _envelope(
     pairs = tree.query_pairs(2.0 * offset + model.clearance_mm, output_type="ndarray")
     pairs = pairs.astype(np.int64)
     dh = homes.base_xy_mm[pairs[:, 0]] - homes.base_xy_mm[pairs[:, 1]]
-    a, b = envelope_conflict_pairs(
-        regions,
-        bounds,
-        cands.fibre_ptr,
-        cands.n,
-        pairs,
-        dh,
-        homes.n_spines,
-        homes.n_passes,
-        model.clearance_mm,
-    )
+    def chunk(sel):
+        return envelope_conflict_pairs(
+            regions,
+            bounds,
+            cands.fibre_ptr,
+            cands.n,
+            pairs[sel],
+            dh[sel],
+            homes.n_spines,
+            homes.n_passes,
+            model.clearance_mm,
+        )
+
+    # contiguous chunks of spine pairs, several per worker so that uneven ones even out
+    n_chunks = 1 if workers <= 1 else 4 * workers
+    parts = map_threads(chunk, np.array_split(np.arange(pairs.shape[0]), n_chunks), workers)
+    a = np.concatenate([x[0] for x in parts])
+    b = np.concatenate([x[1] for x in parts])
     return a, b, model
 
 
 def _symmetric_csr(a: np.ndarray, b: np.ndarray, n_nodes: int):
     src = np.concatenate([a, b])
     dst = np.concatenate([b, a])
-    order = np.lexsort((dst, src))
+    order = np.argsort(src * n_nodes + dst)  # keys are unique: the order is the lexsort's
     counts = np.bincount(src, minlength=n_nodes)
     ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
     return ptr, dst[order].astype(np.int32)

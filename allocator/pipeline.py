@@ -4,14 +4,16 @@ conflicts -> annealing -> yields and bounds."""
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from .anneal import AnnealResult, AnnealSettings, anneal, make_problem
+from .anneal import AnnealResult, AnnealSettings, make_problem
 from .bounds import (
     exact_optimum,
+    lagrangian_bound,
     group_max_flow_bound,
     lexicographic_optimum,
     lp_bound,
@@ -23,12 +25,16 @@ from .conflicts import Conflicts, build_conflicts
 from .lattice import Homes, build_homes
 from .merit import MeritModel
 from .mock_catalogs import desi_mock, fourmost_mock
+from .objective import allocation_merit
 from .params import DEFAULT_SEED, ParameterError, check_fields, param
+from .polish import PolishSettings
 from .positioner import DITHERS, EXCLUSION_READINGS, TYPE_LAYOUTS, Positioner, load_positioner
 from .priority import PRIORITY_RULES, anneal_strict, priority_levels
+from .search import search
 from .resources import MAX_FIELD_DEG, ResourceEstimate, check_memory, estimate_allocation
 from .sky import Pointing, read_tiles
 from .strategy import run_survey
+from .workers import resolve_workers
 from .yields import yield_table
 
 __all__ = [
@@ -60,6 +66,7 @@ class AllocationConfig:
     seed: int = param(DEFAULT_SEED, "random seed", ge=0, le=2**63 - 1)
     anneal: AnnealSettings = field(default_factory=AnnealSettings)
     merit: MeritModel = field(default_factory=MeritModel)
+    polish: PolishSettings = field(default_factory=PolishSettings)
     exact: bool = param(False, "also solve the exact optimum by MILP (small fields) and write "
                         "the gap")  # fmt: skip
     exact_time_limit_s: float = param(300.0, "time limit of the MILP", unit="s", gt=0, le=1e6)
@@ -178,13 +185,13 @@ def _estimate(cfg: AllocationConfig, pos: Positioner, homes: Homes, n_targets: i
             homes.n_spines,
             homes.n_passes,
             n_targets,
-            cfg.anneal.trials_per_sp,
+            cfg.anneal.trials,
             False,
         )
         lp = guess.candidates <= LP_MAX_CANDIDATES
     return estimate_allocation(
         pos.kind, pos.pitch_mm, pos.patrol_radius_mm, homes.n_spines, homes.n_passes, n_targets,
-        cfg.anneal.trials_per_sp, bool(lp),
+        cfg.anneal.trials, bool(lp),
     )  # fmt: skip
 
 
@@ -208,11 +215,15 @@ def run_allocation(
     progress: bool = False,
     max_memory_gb: float | None = None,
     catalog_table=None,
+    workers: int | None = None,
 ) -> AllocationRun:
     """Run the whole allocation for ``cfg``.  Before the candidates and conflicts are built, their
     memory is estimated (``allocator.resources``) and checked against ``max_memory_gb`` (default:
     the memory available), with a one-line ``InputError`` above it.  ``catalog_table`` (an
-    astropy Table) is the catalogue instead of ``cfg.catalog``, which then only labels it."""
+    astropy Table) is the catalogue instead of ``cfg.catalog``, which then only labels it.
+    ``workers`` threads (None: every core) share the conflicts and the window polish; the result
+    is the same for any number."""
+    workers = resolve_workers(workers)
     timings = {}
     t = time.perf_counter()
     pos = resolve_positioner(cfg)
@@ -225,7 +236,7 @@ def run_allocation(
         if cfg.priority == "strict" or cfg.centre is not None:
             name = "priority" if cfg.priority == "strict" else "ra_cen_deg"
             raise ParameterError(name, f"applies to catalogue files and tables, not {cfg.catalog}")
-        return _run_mock(cfg, pos, homes, timings, t, max_memory_gb)
+        return _run_mock(cfg, pos, homes, timings, t, max_memory_gb, workers)
     if catalog_table is None and cfg.catalog == "poisson":
         if cfg.centre is not None:
             raise ParameterError("ra_cen_deg", "applies to catalogues on the sky, not poisson")
@@ -251,20 +262,32 @@ def run_allocation(
         cands,
         pos.min_separation_mm(cfg.exclusion_reading),
         pos.move_error_fraction,
+        workers,
     )
     timings["conflicts"] = time.perf_counter() - t
     levels = None
     if cfg.priority == "strict":
+        settings = cfg.anneal
+        if settings.moves == "chains":  # the rule's levels are annealed, then rerouted
+            settings = dataclasses.replace(settings, moves="paper")
+            notes.append("the strict priority rule anneals each level with the paper's moves "
+                         "and its own reroute moves; ejection chains and the window polish "
+                         "serve the weight rule")  # fmt: skip
         result, levels = anneal_strict(
-            cands, conf, cat, homes.disabled, cfg.merit, cfg.anneal, cfg.seed, progress
+            cands, conf, cat, homes.disabled, cfg.merit, settings, cfg.seed, progress
         )
     else:
         prob = make_problem(cands, conf, cat.numobs, homes.disabled, cfg.merit)
-        result = anneal(prob, cfg.anneal, cfg.seed, progress=progress)
+        result = search(
+            prob, cands, conf, cat.numobs, homes.disabled, prob.reobs, cfg.anneal, cfg.polish,
+            cfg.seed, homes.base_xy_mm, pos.pitch_mm, workers, progress,
+        )  # fmt: skip
     timings["anneal"] = result.seconds
+    if result.search is not None:
+        timings["search_after_anneal"] = result.search["seconds_after_anneal"]
     yields = _yields(homes, cat, cands, result)
     t = time.perf_counter()
-    bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
+    bounds = _bounds(cfg, cands, conf, cat, yields, homes, pos.pitch_mm, result)
     timings["bounds"] = time.perf_counter() - t
     return AllocationRun(
         cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, None, estimate,
@@ -285,7 +308,7 @@ def make_mock(name: str, pos: Positioner, homes: Homes, seed: int):
     return fourmost_mock(homes.field_mm, mm_per_deg, name.split("-")[1], seed, pos.type_names)
 
 
-def _run_mock(cfg, pos, homes, timings, t, max_memory_gb) -> AllocationRun:
+def _run_mock(cfg, pos, homes, timings, t, max_memory_gb, workers) -> AllocationRun:
     """A mock catalogue through the survey strategy (``strategy.run_survey``)."""
 
     mock = make_mock(cfg.catalog, pos, homes, cfg.seed)
@@ -295,8 +318,9 @@ def _run_mock(cfg, pos, homes, timings, t, max_memory_gb) -> AllocationRun:
     reveal = tuple(k for k in MOCK_CATALOGS[cfg.catalog] if k < homes.n_passes)
     t = time.perf_counter()
     survey = run_survey(
-        pos, homes, mock, cfg.merit, cfg.anneal, cfg.seed, reveal, cfg.exclusion_reading
-    )
+        pos, homes, mock, cfg.merit, cfg.anneal, cfg.seed, reveal, cfg.exclusion_reading,
+        cfg.polish, workers,
+    )  # fmt: skip
     timings["survey"] = time.perf_counter() - t
     # the catalogue as it turned out: NUMOBS is the true number wanted
     cat = dataclasses.replace(mock.catalog, numobs=survey.desired.astype(np.int32))
@@ -314,7 +338,7 @@ def _run_mock(cfg, pos, homes, timings, t, max_memory_gb) -> AllocationRun:
     cands, conf = survey.candidates, survey.conflicts
     yields = _yields(homes, cat, cands, result)
     t = time.perf_counter()
-    bounds = _bounds(cfg, cands, conf, cat, yields, homes.type_names)
+    bounds = _bounds(cfg, cands, conf, cat, yields, homes, pos.pitch_mm, result)
     timings["bounds"] = time.perf_counter() - t
     return AllocationRun(
         cfg, pos, homes, cat, cands, conf, result, yields, bounds, timings, survey.stages, estimate
@@ -359,12 +383,46 @@ def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult)
     return table
 
 
+def _certified(cands, conf, cat, homes, pitch_mm, result, allowed, made, best,
+               merit_model) -> dict:  # fmt: skip
+    """The certified bounds printed beside the yield: on the observations, the least of
+    max-flow, the LP (when computed) and the Lagrangian block bound; on the merit, the
+    Lagrangian block bound with the merit's weights (``bounds.lagrangian_bound``)."""
+    chosen = result.assigned(cands.n)
+    reobs = merit_model.reobs_table(int(cat.numobs.max()) if cat.n_targets else 1)
+    merit = allocation_merit(cands, cat.numobs, reobs, chosen)
+    args = (cands, conf, cat.numobs)
+    geo = (allowed, homes.disabled, homes.base_xy_mm, pitch_mm)
+    obs = lagrangian_bound(*args, np.ones(cands.n), *geo, float(made))
+    mer = lagrangian_bound(*args, cands.weight, *geo, merit)
+    # an integer count is at most the floor of a bound; rounding must not put a bound below a
+    # value found (which would be a bug, not rounding)
+    bound = float(math.floor(min(float(best), obs["bound"]) + 1e-6))
+    mer_bound = mer["bound"]
+    if bound < made or mer_bound < merit - 1e-9 * max(1.0, abs(merit)):
+        raise RuntimeError(f"a bound ({bound}, merit {mer_bound}) below the allocation found "
+                           f"({made}, merit {merit})")  # fmt: skip
+    mer_bound = max(mer_bound, merit)
+    mer["bound"] = mer_bound
+    return {
+        "observations": bound,
+        "within_pct": 100.0 * (bound - made) / bound if bound > 0 else 0.0,
+        "source": "lagrangian" if obs["bound"] < best else "max-flow/LP",
+        "lagrangian_observations": obs,
+        "merit": merit,
+        "merit_bound": mer_bound,
+        "merit_within_pct": 100.0 * (mer_bound - merit) / mer_bound if mer_bound else 0.0,
+        "lagrangian_merit": mer,
+    }
+
+
 def _priority_key(value: float) -> str:
     """A PRIORITY as summary.json names it: exact ("3400", "2.5"), never rounded."""
     return str(int(value)) if float(value).is_integer() else repr(float(value))
 
 
-def _bounds(cfg, cands, conf, cat, yields, type_names) -> dict:
+def _bounds(cfg, cands, conf, cat, yields, homes, pitch_mm, result) -> dict:
+    type_names = homes.type_names
     desired = yields["total"]["observations_desired"]
     made = yields["total"]["observations_made"]
 
@@ -386,7 +444,10 @@ def _bounds(cfg, cands, conf, cat, yields, type_names) -> dict:
         for g in names:
             member = labels == g if labels is not None else cat.target_type == g
             want = int(cat.numobs[member].sum())
-            obs = group_max_flow_bound(cands, cat.numobs, member, allowed)
+            if member.all():  # the group is the whole catalogue: its bound is the total's
+                obs = flow
+            else:
+                obs = group_max_flow_bound(cands, cat.numobs, member, allowed)
             name = str(g) if labels is not None else type_names[g]
             groups[name] = {
                 "max_flow_observations": obs,
@@ -400,6 +461,10 @@ def _bounds(cfg, cands, conf, cat, yields, type_names) -> dict:
         out["lp"] = lp
     best = min([flow] + ([out["lp"]["observations"]] if "lp" in out else []))
     out["upper_bound_target_yield_pct"] = pct(best)
+    out["certified"] = _certified(
+        cands, conf, cat, homes, pitch_mm, result, allowed, made, best, cfg.merit
+    )
+    out["certified"]["target_yield_pct"] = pct(out["certified"]["observations"])
     if cfg.exact:
         ex = exact_optimum(cands, conf, cat.numobs, cfg.exact_time_limit_s)
         ex.pop("x")

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .anneal import AnnealSettings, anneal, make_problem
+from .anneal import AnnealSettings, make_problem
 from .candidates import Candidates, build_candidates
 from .catalog import Catalog
 from .conflicts import Conflicts, build_conflicts
@@ -27,7 +27,9 @@ from .errors import InputError
 from .lattice import Homes
 from .merit import MeritModel
 from .mock_catalogs import MockCatalog
+from .polish import PolishSettings
 from .positioner import Positioner
+from .search import search
 from .yields import yield_table
 
 __all__ = ["SurveyResult", "run_survey"]
@@ -85,6 +87,8 @@ def run_survey(
     seed: int,
     reveal_after: tuple[int, ...] = (1,),
     exclusion_reading: str = "separation",
+    polish: PolishSettings | None = None,
+    workers: int = 1,
 ) -> SurveyResult:
     """Allocate the survey stage by stage (module docstring)."""
     n_p = homes.n_passes
@@ -118,11 +122,16 @@ def run_survey(
             cands,
             pos.min_separation_mm(exclusion_reading),
             pos.move_error_fraction,
+            workers,
         )
         if first is None:
             first = (cands, conf)
         prob = make_problem(cands, conf, sub.numobs, sub_homes.disabled, m)
-        res = anneal(prob, settings, _stage_seed(seed, stage))
+        res = search(
+            prob, cands, conf, sub.numobs, sub_homes.disabled, prob.reobs, settings,
+            PolishSettings() if polish is None else polish, _stage_seed(seed, stage),
+            sub_homes.base_xy_mm, pos.pitch_mm, workers,
+        )  # fmt: skip
         trials += res.n_trials
         anneal_s += res.seconds
         quenched += res.quenched
@@ -146,6 +155,7 @@ def run_survey(
                 "conflict_pairs": int(conf.a.size),
                 "trials": int(res.n_trials),
                 "revealed_after": int(np.count_nonzero(newly)),
+                "search": res.search,
                 "seconds": time.perf_counter() - t0,
             }
         )

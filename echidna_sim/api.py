@@ -102,8 +102,12 @@ def allocate(catalog="poisson", design: str = "desi-echidna", passes: int | None
     e.g. ``field_deg``, ``trials_per_sp``, ``tilt_weight``, ``exact``, ``disabled``."""
     from allocator import AllocationConfig, AnnealSettings, MeritModel, run_allocation
     from echidna_sim.artifacts import allocation_of
+    from echidna_sim.optics.speed import with_speed_table
 
-    classes = {"config": AllocationConfig, "anneal": AnnealSettings, "merit": MeritModel}
+    from allocator.polish import PolishSettings
+
+    classes = {"config": AllocationConfig, "anneal": AnnealSettings, "merit": MeritModel,
+               "polish": PolishSettings}  # fmt: skip
     opts = _options("allocate", options, classes, ("geometry", "catalog", "passes", "seed"))
     table = None
     if hasattr(catalog, "colnames"):  # an astropy Table
@@ -116,7 +120,8 @@ def allocate(catalog="poisson", design: str = "desi-echidna", passes: int | None
         top["disabled"] = tuple(int(i) for i in top["disabled"])
     cfg = AllocationConfig(geometry=str(design), catalog=str(catalog), passes=passes, seed=seed,
                            anneal=AnnealSettings(**opts["anneal"]),
-                           merit=MeritModel(**opts["merit"]), **top)  # fmt: skip
+                           merit=MeritModel(**with_speed_table(opts["merit"], str(design))),
+                           polish=PolishSettings(**opts["polish"]), **top)  # fmt: skip
     run = run_allocation(cfg, progress=progress, max_memory_gb=max_memory_gb, catalog_table=table)
     return allocation_of(run)
 

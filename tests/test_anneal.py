@@ -47,13 +47,13 @@ def _problem(
 
 
 def _reference(prob, settings, seed):
-    n_total = int(round(settings.trials_per_sp * prob.active.size))
+    n_total = int(round(settings.trials * prob.active.size))
     beta0 = 1.0 / (1000.0 * prob.active.size)
     return anneal_reference(
         n_total,
         beta0,
         settings.final_beta,
-        settings.reassign,
+        settings.reassigns,
         prob.active.tolist(),
         prob.fibre_ptr.tolist(),
         prob.cand_target.tolist(),
@@ -70,7 +70,7 @@ def _reference(prob, settings, seed):
 def test_kernel_equals_reference_plain_and_reassign():
     *_, prob = _problem("desi-echidna", 0.2, 2, seed=4, numobs_max=2, n_disabled=2, priority=True)
     for reassign in (False, True):
-        s = AnnealSettings(trials_per_sp=400, reassign=reassign)
+        s = AnnealSettings(trials_per_sp=400, reassign=reassign, moves="paper")
         res = anneal(prob, s, seed=11)
         choice, nobs, counts = _reference(prob, s, seed=11)
         assert res.choice.tolist() == choice
@@ -89,7 +89,7 @@ def test_kernel_equals_reference_with_tilt_weights_in_both_readings():
         *_, cands, _, prob = _problem("desi-echidna", 0.2, 2, seed=6, merit=merit)
         same = np.array_equal(prob.cand_pick, prob.cand_weight)
         assert same == (reading == "greedy")
-        s = AnnealSettings(trials_per_sp=400)
+        s = AnnealSettings(trials_per_sp=400, moves="paper")
         res = anneal(prob, s, seed=3)
         choice, nobs, _ = _reference(prob, s, seed=3)
         assert res.choice.tolist() == choice and res.nobs.tolist() == nobs
@@ -102,7 +102,7 @@ def test_tilt_readings_order_the_tilts_as_measured():
     for weight, reading in (("none", "dwell"), ("quadratic", "dwell"), ("quadratic", "greedy")):
         merit = MeritModel(tilt_weight=weight, tilt_reading=reading)
         *_, cands, _, prob = _problem("desi-echidna", 0.5, 3, seed=8, merit=merit)
-        res = anneal(prob, AnnealSettings(trials_per_sp=5000), seed=1)
+        res = anneal(prob, AnnealSettings(trials_per_sp=5000, moves="paper"), seed=1)
         tilt = cands.tilt[res.assigned(cands.n)]
         rms[weight, reading] = float(np.sqrt(np.mean(tilt**2)))
     assert rms["quadratic", "greedy"] + 0.03 < rms["quadratic", "dwell"]
@@ -111,7 +111,7 @@ def test_tilt_readings_order_the_tilts_as_measured():
 
 def test_same_seed_same_result_other_seed_other_result():
     *_, prob = _problem("desi-echidna", 0.25, 2, seed=5)
-    s = AnnealSettings(trials_per_sp=2000)
+    s = AnnealSettings(trials_per_sp=2000, moves="paper")
     a, b, c = anneal(prob, s, 1), anneal(prob, s, 1), anneal(prob, s, 2)
     assert np.array_equal(a.choice, b.choice)
     assert not np.array_equal(a.choice, c.choice)
@@ -183,14 +183,14 @@ def test_allocation_invariants(geometry, field, passes, seed, numobs_max, n_disa
     pos, homes, cat, cands, conf, prob = _problem(
         geometry, field, passes, seed, numobs_max, n_disabled, priority=True
     )
-    res = anneal(prob, AnnealSettings(trials_per_sp=300, reassign=reassign), seed)
+    res = anneal(prob, AnnealSettings(trials_per_sp=300, reassign=reassign, moves="paper"), seed)
     check_invariants(pos, homes, cat, cands, conf, res)
 
 
 def test_invariant_check_can_fail():
     """Forcing two conflicting candidates on must trip the invariant check."""
     pos, homes, cat, cands, conf, prob = _problem("desi-echidna", 0.25, 1, seed=9)
-    res = anneal(prob, AnnealSettings(trials_per_sp=500), 9)
+    res = anneal(prob, AnnealSettings(trials_per_sp=500, moves="paper"), 9)
     check_invariants(pos, homes, cat, cands, conf, res)
     real = conf.b < cands.n
     a, b = conf.a[real][0], conf.b[real][0]
@@ -213,7 +213,7 @@ def test_dwell_reading_gives_the_papers_tilt_distribution():
 
     merit = MeritModel(tilt_weight="quadratic", tilt_reading="dwell")
     *_, cands, _, prob = _problem("desi-echidna", 0.7, 5, seed=2, merit=merit)
-    res = anneal(prob, AnnealSettings(trials_per_sp=2e4), seed=2)
+    res = anneal(prob, AnnealSettings(trials_per_sp=2e4, moves="paper"), seed=2)
     tilt = cands.tilt[res.assigned(cands.n)]
     assert abs(float(np.sqrt(np.mean(tilt**2))) - 0.577) < 0.03
     fit = cubic_fit(tilt)

@@ -12,6 +12,7 @@ from pathlib import Path
 from allocator import InputError
 from allocator.params import ParameterError, add_options
 from allocator.resources import MemoryLimit
+from allocator.workers import Workers
 from echidna_sim.pipeline.run_folder import LOCK, SWEEP_LOCK
 
 __all__ = [
@@ -22,6 +23,8 @@ __all__ = [
     "check_out_dir",
     "add_memory_option",
     "check_memory_limit",
+    "add_workers_option",
+    "check_workers",
     "one_line",
 ]
 
@@ -119,6 +122,18 @@ def one_line(exc: BaseException) -> str:
 def add_memory_option(parser) -> None:
     """``--max-memory-gb``, defined once (``allocator.resources.MemoryLimit``)."""
     add_options(parser, MemoryLimit)
+
+
+def add_workers_option(parser) -> None:
+    """``--workers``, defined once (``allocator.workers.Workers``)."""
+    add_options(parser, Workers)
+
+
+def check_workers(value: int | None) -> int | None:
+    try:
+        return Workers(value).workers
+    except ParameterError as exc:
+        raise InputError(exc.named("--workers")) from None
 
 
 def check_memory_limit(value: float | None) -> float | None:

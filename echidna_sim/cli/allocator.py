@@ -19,9 +19,12 @@ from allocator.mock_catalogs import mock_table
 from allocator.outputs import write_allocation
 from allocator.params import DEFAULT_SEED, add_options, options_from
 from allocator.pipeline import make_mock, resolve_positioner
+from allocator.polish import PolishSettings
 from echidna_sim.cli._common import (
     add_command,
     add_memory_option,
+    add_workers_option,
+    check_workers,
     check_memory_limit,
     check_out_dir,
 )
@@ -46,8 +49,9 @@ _ALLOCATION = (
     "dec_cen_deg",
     "tiles",
 )
-_ANNEAL = ("trials_per_sp", "beta_end", "reassign")
-_MERIT = ("tilt_weight", "tilt_reading")
+_ANNEAL = ("moves", "trials_per_sp", "beta_end", "reassign")
+_POLISH = ("polish_rounds", "polish_node_limit", "chain_depth")
+_MERIT = ("tilt_weight", "tilt_reading", "tilt_strength")
 
 
 def add_allocate_parser(sub) -> None:
@@ -70,6 +74,8 @@ def add_allocate_parser(sub) -> None:
     add_options(a, AllocationConfig, _ALLOCATION, required=("geometry", "catalog"))
     add_options(a, AnnealSettings, _ANNEAL)
     add_options(a, MeritModel, _MERIT)
+    add_options(a, PolishSettings, _POLISH)
+    add_workers_option(a)
     a.add_argument(
         "--no-quench",
         action="store_true",
@@ -152,16 +158,23 @@ def _read_disabled(path: str) -> tuple[int, ...]:
 
 def run_allocate_command(args) -> int:
 
+    from echidna_sim.optics.speed import with_speed_table
+
     limit = check_memory_limit(args.max_memory_gb)
     anneal = options_from(AnnealSettings, args, _ANNEAL) | {"quench": not args.no_quench}
+    merit = options_from(MeritModel, args, _MERIT)
+    merit = with_speed_table(merit, args.geometry, "--tilt-weight speed")
     cfg = AllocationConfig(
         **options_from(AllocationConfig, args, _ALLOCATION),
         anneal=AnnealSettings(**anneal),
-        merit=MeritModel(**options_from(MeritModel, args, _MERIT)),
+        merit=MeritModel(**merit),
+        polish=PolishSettings(**options_from(PolishSettings, args, _POLISH)),
         disabled=_read_disabled(args.disabled) if args.disabled else (),
     )
     out = check_out_dir(args.out)
-    run = run_allocation(cfg, progress=not args.no_progress, max_memory_gb=limit)
+    run = run_allocation(
+        cfg, progress=not args.no_progress, max_memory_gb=limit, workers=check_workers(args.workers)
+    )
     for note in run.notes:
         print(f"echidna-sim: note: {note}", file=sys.stderr)
     write_allocation(run, out)

@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from allocator import AllocationConfig, AnnealSettings, MeritModel
+from allocator.polish import PolishSettings
 from allocator.catalog import read_catalog
 from allocator.errors import InputError
 from allocator.pipeline import MOCK_CATALOGS, estimate_resources, resolve_positioner, resolve_tiles
@@ -124,8 +125,14 @@ def preflight(cfg: dict) -> RunPlan:
 
 def allocation_config(cfg: dict):
     """The allocator's configuration of a checked run configuration."""
+    from echidna_sim.optics.speed import with_speed_table
+
+    geometry = cfg["positioner"]["geometry"]
+    merit = with_speed_table(arguments(cfg, MeritModel), geometry,
+                             "[allocate] tilt_weight = 'speed'")  # fmt: skip
     return AllocationConfig(
         **arguments(cfg, AllocationConfig),
         anneal=AnnealSettings(**arguments(cfg, AnnealSettings)),
-        merit=MeritModel(**arguments(cfg, MeritModel)),
+        merit=MeritModel(**merit),
+        polish=PolishSettings(**arguments(cfg, PolishSettings)),
     )

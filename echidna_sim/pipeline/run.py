@@ -43,7 +43,8 @@ __all__ = ["STAGES", "run_pipeline"]
 def _write_allocation(cfg: dict, progress: bool, max_memory_gb):
     def write(folder: Path) -> None:
         run = run_allocation(allocation_config(cfg), progress=progress,
-                             max_memory_gb=max_memory_gb)  # fmt: skip
+                             max_memory_gb=max_memory_gb,
+                             workers=cfg["allocate"].get("workers"))  # fmt: skip
         write_allocation(run, folder)
 
     return write
@@ -117,9 +118,11 @@ def _position_parameters(cfg: dict, backend: str) -> dict:
 
 
 def _allocation_parameters(cfg: dict) -> dict:
-    """The allocation's key: the sections that decide it (a memory limit does not)."""
+    """The allocation's key: the sections that decide it (a memory limit and the number of
+    workers do not)."""
     out = {k: dict(cfg[k]) for k in ("catalog", "positioner", "allocate")}
     out["allocate"].pop("max_memory_gb", None)
+    out["allocate"].pop("workers", None)
     return out
 
 

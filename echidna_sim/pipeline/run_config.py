@@ -4,7 +4,8 @@
                   priority (weight | strict), ra_cen, dec_cen, tiles (a tiling file)
     [positioner]  geometry, field_deg, passes, move_error_fraction, dither, type_layout
     [allocate]    seed, trials_per_sp, tilt_weight, tilt_reading, reassign, exact, ...,
-                  max_memory_gb (a limit, not part of the allocation's key)
+                  moves, polish settings; max_memory_gb and workers (limits, not part of
+                  the allocation's key)
     [position]    pass, patch_spines (MuJoCo), field (fast model on every spine), golf settings
     [check]       resolution_um, path_slack_um
     [losses]      optics, focus, noise
@@ -28,10 +29,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from allocator import AllocationConfig, AnnealSettings, MeritModel, load_positioner
+from allocator.polish import PolishSettings
 from allocator.errors import InputError
 from allocator.params import ParameterError, check_fields, check_value, describe, fields_of, param
 from allocator.pipeline import MOCK_CATALOGS
 from allocator.resources import MemoryLimit
+from allocator.workers import Workers
 from allocator.sky import read_tiles
 from echidna_sim.collide.check import CheckConfig
 from echidna_sim.design import load_optics_preset, load_spine_preset
@@ -103,10 +106,12 @@ SCHEMA: dict[str, dict[str, tuple[type, str]]] = {
     "allocate": {
         "seed": (AllocationConfig, "seed"),
         **_keys(AnnealSettings, "trials_per_sp"),
-        **_keys(MeritModel, "tilt_weight", "tilt_reading"),
-        **_keys(AnnealSettings, "reassign"),
+        **_keys(MeritModel, "tilt_weight", "tilt_reading", "tilt_strength"),
+        **_keys(AnnealSettings, "reassign", "moves"),
+        **_keys(PolishSettings, "polish_rounds", "polish_node_limit", "chain_depth"),
         **_keys(AllocationConfig, "exact", "exact_time_limit_s", "exclusion_reading"),
         **_keys(MemoryLimit, "max_memory_gb"),
+        **_keys(Workers, "workers"),
     },
     "position": {
         "pass": (PositionConfig, "pass_number"),
