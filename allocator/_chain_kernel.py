@@ -11,8 +11,8 @@ found breadth-first from t0 (each fibre and target at most once on a path, at mo
 moves). Every target on it keeps its count except t0, which gains one. A step is taken only when
 its new candidate conflicts with no node that stays chosen once the path up to it is applied (the
 current choices, less the nodes the path leaves, plus those it takes), so the finished chain is a
-valid state. The chain is applied only when it raises the merit (``objective``) strictly; the
-search then moves on to the next target. Everything is in fixed orders: no random numbers.
+valid state. The first complete chain that raises the merit (``objective``) strictly is applied
+(a complete one that does not is dropped and the search goes on); then the next target. Everything is in fixed orders: no random numbers.
 
 ``find_chains`` is compiled by numba; ``find_chains.py_func`` is the same algorithm in Python,
 the reference the tests compare it with.
@@ -76,6 +76,29 @@ def _switch(f, new, choice, conf_ptr, conf_idx, blocked, cand_target, nobs, n_ca
     if new < n_cand:
         nobs[cand_target[new]] += 1
     choice[f] = new
+
+
+@njit
+def _gain(found, t0, parent, took, left, tgt, cand_target, cand_weight, numobs, nobs, wsum,
+          reobs, n_cand):  # fmt: skip
+    """The merit change of the chain ending at BFS node ``found``: t0 gains its root step's
+    candidate; every other target on it swaps one candidate for another."""
+    gain = 0.0
+    q = found
+    while q >= 0:
+        t = tgt[q]
+        w_new = cand_weight[took[q]]
+        if t == t0:
+            gain += _merit(wsum[t] + w_new, nobs[t] + 1, numobs[t], reobs)
+            gain -= _merit(wsum[t], nobs[t], numobs[t], reobs)
+        else:
+            gain += reobs[numobs[t] - nobs[t]] * w_new
+        o = left[q]
+        if o < n_cand:
+            t_o = cand_target[o]
+            gain -= reobs[numobs[t_o] - nobs[t_o]] * cand_weight[o]
+        q = parent[q]
+    return gain
 
 
 @njit
@@ -155,8 +178,11 @@ def find_chains(
                 tail += 1
                 expanded += 1
                 if o >= n_cand:  # a parked fibre: the chain is complete
-                    found = tail - 1
-                    break
+                    if _gain(tail - 1, t0, parent, took, left, tgt, cand_target, cand_weight,
+                             numobs, nobs, wsum, reobs, n_cand) > 1e-12:  # fmt: skip
+                        found = tail - 1
+                        break
+                    level[tail - 1] = depth  # complete but not better: never extended
             if found >= 0 or head >= tail:
                 break
             at = head
@@ -169,24 +195,6 @@ def find_chains(
             need_t = cand_target[left[at]]
             lev = level[at]
         if found < 0:
-            continue
-        # the merit change: t0 gains took[root]; every other target swaps one candidate
-        gain = 0.0
-        q = found
-        while q >= 0:
-            t = tgt[q]
-            w_new = cand_weight[took[q]]
-            if t == t0:
-                gain += _merit(wsum[t] + w_new, nobs[t] + 1, numobs[t], reobs)
-                gain -= _merit(wsum[t], nobs[t], numobs[t], reobs)
-            else:
-                gain += reobs[numobs[t] - nobs[t]] * w_new
-            o = left[q]
-            if o < n_cand:
-                t_o = cand_target[o]
-                gain -= reobs[numobs[t_o] - nobs[t_o]] * cand_weight[o]
-            q = parent[q]
-        if not gain > 1e-12:
             continue
         q = found
         while q >= 0:

@@ -35,10 +35,16 @@ __all__ = [
 
 
 def max_flow_bound(cands: Candidates, numobs: np.ndarray, allowed: np.ndarray | None = None) -> int:
-    """Most observations possible when conflicts are ignored (integer)."""
+    """Most observations possible when conflicts are ignored (integer).
+
+    source -> fibre (1) -> (pass, target) key (1) -> target (NUMOBS) -> sink. A target wanting
+    one observation needs no key layer (its own capacity of 1 holds every pass), so its fibres
+    link to it directly: the same flow on a smaller graph."""
     sel = np.ones(cands.n, bool) if allowed is None else allowed
     fib = cands.fibre[sel]
-    key = cands.pass_index[sel].astype(np.int64) * numobs.size + cands.target[sel]
+    tgt = cands.target[sel].astype(np.int64)
+    multi = numobs[tgt] > 1
+    key = cands.pass_index[sel][multi].astype(np.int64) * numobs.size + tgt[multi]
     ukey, kinv = unique_inverse(key)
     n_f = cands.n_spines * cands.n_passes
     n_k, n_t = ukey.size, numobs.size
@@ -46,8 +52,10 @@ def max_flow_bound(cands: Candidates, numobs: np.ndarray, allowed: np.ndarray | 
     f_node = 1 + np.arange(n_f)
     k_node = 1 + n_f + np.arange(n_k)
     t_node = 1 + n_f + n_k + np.arange(n_t)
-    rows = np.concatenate([np.zeros(n_f, np.int64), f_node[fib], k_node, t_node])
-    cols = np.concatenate([f_node, k_node[kinv], t_node[ukey % n_t], np.full(n_t, sink)])
+    rows = np.concatenate([np.zeros(n_f, np.int64), f_node[fib[multi]], f_node[fib[~multi]],
+                           k_node, t_node])  # fmt: skip
+    cols = np.concatenate([f_node, k_node[kinv], t_node[tgt[~multi]], t_node[ukey % n_t],
+                           np.full(n_t, sink)])  # fmt: skip
     cap = np.concatenate([np.ones(n_f), np.ones(fib.size), np.ones(n_k), numobs]).astype(np.int32)
     graph = sparse.csr_matrix((cap, (rows, cols)), shape=(sink + 1, sink + 1))
     graph.sum_duplicates()

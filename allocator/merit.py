@@ -37,7 +37,8 @@ class MeritModel:
 
     pass_factor: float = param(0.9, "merit factor per later pass", gt=0, le=1)
     reobs_factor: float = param(0.75, "merit factor per missing observation", gt=0, le=1)
-    tilt_weight: str = param("none", "tilt term of the merit (paper section 6)",
+    tilt_weight: str = param("none", "tilt term of the merit (paper section 6; speed: the "
+                             "design optics' survey-speed factor)",
                              choices=TILT_WEIGHTS)  # fmt: skip
     tilt_reading: str = param("dwell", "how the tilt term acts: on the merit a fibre holds only "
                               "(dwell), or also on the choice of target (greedy)",

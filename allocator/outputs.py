@@ -114,10 +114,13 @@ class atomic_dir:
         return False
 
 
-def summary_dict(run: AllocationRun) -> dict:
+def summary_dict(run: AllocationRun, extra: dict | None = None) -> dict:
+    """``summary.json``'s content; ``extra``: further top-level sections (for example the
+    ``light`` of ``echidna_sim``, which this package does not import), none replacing one of
+    the run's own."""
     cfg, pos, conf = run.config, run.positioner, run.conflicts
     r = run.result
-    return {
+    summary = {
         "command": "allocate",
         "format_version": FORMAT_VERSION,
         "parameters": {
@@ -176,10 +179,15 @@ def summary_dict(run: AllocationRun) -> dict:
         "resources_estimated": None if run.resources is None else run.resources.to_dict(),
         "versions": package_versions(),
     }
+    clash = sorted(set(extra or {}) & set(summary))
+    if clash:
+        raise ValueError(f"extra summary sections replace the run's own: {', '.join(clash)}")
+    return summary | (extra or {})
 
 
-def write_allocation(run: AllocationRun, out_dir: str | Path) -> Path:
-    """Write every output of ``run`` into ``out_dir`` atomically; returns the folder."""
+def write_allocation(run: AllocationRun, out_dir: str | Path, extra: dict | None = None) -> Path:
+    """Write every output of ``run`` into ``out_dir`` atomically; returns the folder.
+    ``extra``: further top-level sections of ``summary.json`` (``summary_dict``)."""
     with atomic_dir(out_dir) as tmp:
         for name, table in allocation_tables(run).items():
             table.write(tmp / name, format="fits")
@@ -191,13 +199,13 @@ def write_allocation(run: AllocationRun, out_dir: str | Path) -> Path:
             park_candidate=run.conflicts.a[~real],
             park_fibre=run.conflicts.b[~real] - run.candidates.n,
         )
-        (tmp / "summary.json").write_text(summary_json(run))
+        (tmp / "summary.json").write_text(summary_json(run, extra))
     return Path(out_dir)
 
 
-def summary_json(run: AllocationRun) -> str:
+def summary_json(run: AllocationRun, extra: dict | None = None) -> str:
     """``summary.json``'s text: strict JSON (NaN and infinities are null)."""
-    text = json.dumps(_finite_json(summary_dict(run)), indent=2, default=_json_default,
+    text = json.dumps(_finite_json(summary_dict(run, extra)), indent=2, default=_json_default,
                       allow_nan=False)  # fmt: skip
     return text + "\n"
 

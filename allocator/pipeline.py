@@ -25,7 +25,7 @@ from .conflicts import Conflicts, build_conflicts
 from .lattice import Homes, build_homes
 from .merit import MeritModel
 from .mock_catalogs import desi_mock, fourmost_mock
-from .objective import allocation_merit
+from .objective import allocation_merit, merit_milp, solve_merit_milp
 from .params import DEFAULT_SEED, ParameterError, check_fields, param
 from .polish import PolishSettings
 from .positioner import DITHERS, EXCLUSION_READINGS, TYPE_LAYOUTS, Positioner, load_positioner
@@ -383,6 +383,29 @@ def _yields(homes: Homes, cat: Catalog, cands: Candidates, result: AnnealResult)
     return table
 
 
+def _exact_merit(cfg, cands, conf, cat, homes, result) -> dict:
+    """The merit optimum by MILP (``objective.merit_milp`` with every fibre free): the objective
+    the annealing and the polish maximise, with the allocation's gap to it."""
+    t0 = time.perf_counter()
+    reobs = cfg.merit.reobs_table(int(cat.numobs.max()) if cat.n_targets else 1)
+    free = ~np.tile(homes.disabled, cands.n_passes)
+    parked = cands.n + np.arange(free.size)
+    sol = solve_merit_milp(
+        merit_milp(cands, conf, cat.numobs, reobs, free, parked), cfg.exact_time_limit_s
+    )
+    merit = allocation_merit(cands, cat.numobs, reobs, result.assigned(cands.n))
+    best = sol["merit"]
+    return {
+        "merit": best,
+        "dual_bound": sol["dual_bound"],
+        "optimal": sol["optimal"],
+        "status": sol["status"],
+        "allocation_merit": merit,
+        "gap_relative_pct": 100.0 * (best - merit) / best if best else 0.0,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
 def _certified(cands, conf, cat, homes, pitch_mm, result, allowed, made, best,
                merit_model) -> dict:  # fmt: skip
     """The certified bounds printed beside the yield: on the observations, the least of
@@ -474,6 +497,7 @@ def _bounds(cfg, cands, conf, cat, yields, homes, pitch_mm, result) -> dict:
             100.0 * (ex["observations"] - made) / ex["observations"] if ex["observations"] else 0.0
         )
         out["exact"] = ex
+        out["exact_merit"] = _exact_merit(cfg, cands, conf, cat, homes, result)
         if cfg.priority == "strict":
             values, level = priority_levels(cat.priority)
             lex = lexicographic_optimum(cands, conf, cat.numobs, level, cfg.exact_time_limit_s)

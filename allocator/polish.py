@@ -9,8 +9,9 @@ of the annealing).
 
 Budget and determinism. Each round centres windows on the defects of the current allocation (the
 spines of parked fibres that have candidates, and the least tilted spine of every reachable target
-still short of its observations), in an order drawn from the seed and the round, skipping a
-centre already inside a window of the round. Windows are grouped, in that order, into batches of
+still short of its observations) or, when the merit tells a fibre's candidates apart (a tilt or
+PRIORITY term, so that a window without a defect may still gain), on every spine; in an order
+drawn from the seed and the round, skipping a centre already inside a window of the round. Windows are grouped, in that order, into batches of
 windows that cannot see each other (no target in common, no conflict between their fibres'
 choices), so a batch solved all at once from one state is the same as solved one by one, and the
 batches run on any number of worker threads with the same result. The work is bounded by rounds,
@@ -48,7 +49,7 @@ class PolishSettings:
                              le=10**8)  # fmt: skip
     chain_sweeps: int = param(20, "most sweeps of ejection chains over the short targets",
                               ge=0, le=1000)  # fmt: skip
-    polish_rounds: int = param(1, "rounds of exact window re-solves (0: none)", ge=0,
+    polish_rounds: int = param(3, "rounds of exact window re-solves (0: none)", ge=0,
                                le=100)  # fmt: skip
     polish_radius_pitch: float = param(1.5, "polish window radius, in lattice pitches",
                                        gt=0, le=20)  # fmt: skip
@@ -117,6 +118,7 @@ def polish(
     movable = ~disabled_fibre & has_cands
     merit0 = allocation_merit(cands, numobs, reobs, choice[choice < n_c])
     obs0 = int(np.count_nonzero(choice < n_c))
+    spread = _weights_differ_within_fibres(cands)
     tree = cKDTree(spine_xy_mm)
     radius = settings.polish_radius_pitch * pitch_mm
     fibre_of_node = np.concatenate([cands.fibre, np.arange(n_f)])
@@ -124,6 +126,8 @@ def polish(
     for rnd in range(settings.polish_rounds):
         blocked, nobs = state_counts(cands, conf, choice, numobs.size)
         centres = _defect_spines(cands, numobs, nobs, choice, movable)
+        if spread:  # the merit ranks a fibre's candidates: every window may gain
+            centres = np.arange(n_s)
         if centres.size == 0:
             break
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x9011, rnd]))
@@ -173,6 +177,18 @@ def polish(
         choice, nobs, merit0, merit1, settings.polish_rounds, windows, improved, batches, hits,
         time.perf_counter() - t0, obs0, int(np.count_nonzero(choice < n_c)),
     )  # fmt: skip
+
+
+def _weights_differ_within_fibres(cands) -> bool:
+    """Whether some fibre's candidates weigh differently (a tilt or PRIORITY term): then a
+    window without a defect may still raise the merit."""
+    counts = np.diff(cands.fibre_ptr)
+    if cands.n == 0:
+        return False
+    starts = cands.fibre_ptr[:-1][counts > 0]
+    lo = np.minimum.reduceat(cands.weight, starts)
+    hi = np.maximum.reduceat(cands.weight, starts)
+    return bool(np.any(hi - lo > 1e-12 * np.maximum(np.abs(hi), 1.0)))
 
 
 def _defect_spines(cands, numobs, nobs, choice, movable) -> np.ndarray:

@@ -70,7 +70,7 @@ def main(argv=None) -> int:
 
     alloc = allocation_of(run_allocation(AllocationConfig(
         geometry="4most-aesop", field_deg=args.field_deg, seed=1,
-        anneal=AnnealSettings(trials_per_sp=1e4),
+        anneal=AnnealSettings(trials_per_sp=1e4, moves="paper"),
     )))  # fmt: skip
     pos = positioning_of(
         run_position(

@@ -53,7 +53,7 @@ if density != 1:
     catalog = f"{work}/cat.fits"
     t.write(catalog, overwrite=True)
 cfg = AllocationConfig(geometry=geometry, catalog=catalog, field_deg=field, passes=passes, seed=1,
-                       anneal=AnnealSettings(trials_per_sp=1e3))
+                       anneal=AnnealSettings(trials_per_sp=1e3, moves="paper"))
 run = run_allocation(cfg)
 est = run.resources
 print(json.dumps({"spines": run.homes.n_spines, "targets": run.catalog.n_targets,

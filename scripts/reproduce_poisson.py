@@ -86,7 +86,7 @@ def run_row(preset, field_deg, passes, seed, trials, changes):
         field_deg=field_deg,
         passes=passes,
         seed=seed,
-        anneal=AnnealSettings(trials_per_sp=trials, **anneal_changes),
+        anneal=AnnealSettings(trials_per_sp=trials, **{"moves": "paper", **anneal_changes}),
         lp=False,
     )
     cfg = dataclasses.replace(cfg, **cfg_changes)

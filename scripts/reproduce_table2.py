@@ -138,7 +138,7 @@ def main(argv=None) -> int:
             homes,
             mock,
             MeritModel(tilt_weight=args.tilt_weight),
-            AnnealSettings(trials_per_sp=args.trials_per_sp),
+            AnnealSettings(trials_per_sp=args.trials_per_sp, moves="paper"),
             args.seed,
             reveal_after=(),
         )

@@ -71,7 +71,7 @@ def allocate(geometry, field_deg, passes, seed, weight, reading, trials, folder)
         field_deg=field_deg,
         passes=passes,
         seed=seed,
-        anneal=AnnealSettings(trials_per_sp=trials),
+        anneal=AnnealSettings(trials_per_sp=trials, moves="paper"),
         merit=MeritModel(tilt_weight=weight, tilt_reading=reading),
     )
     t0 = time.perf_counter()

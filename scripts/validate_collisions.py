@@ -35,7 +35,7 @@ MEMORY = "(in memory)"  # what the configs record of the folders their artifacts
 def allocate(geometry, catalog, field_deg, passes, trials_per_sp, e=None):
     run = run_allocation(AllocationConfig(
         geometry=geometry, catalog=catalog, field_deg=field_deg, passes=passes, seed=3,
-        anneal=AnnealSettings(trials_per_sp=trials_per_sp), move_error_fraction=e,
+        anneal=AnnealSettings(trials_per_sp=trials_per_sp, moves="paper"), move_error_fraction=e,
     ))  # fmt: skip
     return allocation_of(run)
 

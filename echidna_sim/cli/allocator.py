@@ -24,9 +24,9 @@ from echidna_sim.cli._common import (
     add_command,
     add_memory_option,
     add_workers_option,
-    check_workers,
     check_memory_limit,
     check_out_dir,
+    check_workers,
 )
 
 __all__ = ["add_allocate_parser", "add_mock_parser", "add_presets_parser", "format_yields"]
@@ -158,6 +158,7 @@ def _read_disabled(path: str) -> tuple[int, ...]:
 
 def run_allocate_command(args) -> int:
 
+    from echidna_sim.optics.allocation_light import allocation_light
     from echidna_sim.optics.speed import with_speed_table
 
     limit = check_memory_limit(args.max_memory_gb)
@@ -177,13 +178,38 @@ def run_allocate_command(args) -> int:
     )
     for note in run.notes:
         print(f"echidna-sim: note: {note}", file=sys.stderr)
-    write_allocation(run, out)
-    print(format_yields(run))
+    light = allocation_light(run)
+    write_allocation(run, out, extra={"light": light})
+    print(format_yields(run, light))
     return 0
 
 
-def format_yields(run) -> str:
-    """The yield table printed after an allocation."""
+def _pct(value: float | None, fmt: str = ".2f") -> str:
+    """``value`` formatted, ``-`` for None (a mean over no fibres)."""
+    return "-" if value is None else format(value, fmt)
+
+
+def _format_certified(certified: dict) -> str:
+    """The line of the certified bound (``run.bounds["certified"]``)."""
+    return (
+        f"certified bound: {certified['target_yield_pct']:.2f}% (the allocation is within "
+        f"{certified['within_pct']:.3f}% of the optimum; merit within "
+        f"{certified['merit_within_pct']:.3f}%)"
+    )
+
+
+def _format_light(light: dict) -> str:
+    """The line of an allocation's light summary (``optics.allocation_light``)."""
+    return (
+        f"light: rms tilt {_pct(light['tilt_rms'], '.3f')}, S/N loss "
+        f"{_pct(light['mean_sn_loss_pct'])}%, speed loss {_pct(light['mean_speed_loss_pct'])}%, "
+        f"yield x (1 - speed loss) {_pct(light['yield_times_speed_pct'])}%"
+    )
+
+
+def format_yields(run, light: dict | None = None) -> str:
+    """The yield table printed after an allocation; ``light``: its light summary
+    (``echidna_sim.optics.allocation_light``), a line of its own when given."""
     y, b = run.yields, run.bounds
     lines = [
         f"{run.config.geometry}: {run.homes.n_spines} spines x {run.homes.n_passes} passes, "
@@ -217,6 +243,8 @@ def format_yields(run) -> str:
         f"upper bound (max-flow{', LP' if 'lp' in b else ''}): "
         f"{b['upper_bound_target_yield_pct']:.2f}%"
     )
+    if "certified" in b:
+        lines.append(_format_certified(b["certified"]))
     if "exact" in b:
         ex = b["exact"]
         state = "optimal" if ex["optimal"] else f"not proven optimal ({ex['status']})"
@@ -229,6 +257,8 @@ def format_yields(run) -> str:
         pairs = zip(lex["priority"], lex["observations_by_level"], strict=True)
         text = ", ".join(f"{p:g}: {n}" for p, n in pairs)
         lines.append(f"level-by-level optimum (MILP) by PRIORITY: {text}")
+    if light is not None:
+        lines.append(_format_light(light))
     r = run.result
     lines.append(f"annealing: {r.n_trials:.3g} trials, {r.trials_per_second / 1e6:.1f} M trials/s")
     return "\n".join(lines)

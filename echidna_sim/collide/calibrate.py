@@ -70,7 +70,7 @@ def _allocate(cfg: CalibrationConfig, e: float):
         AllocationConfig(
             geometry=cfg.geometry, catalog=cfg.catalog, field_deg=cfg.field_deg,
             passes=cfg.passes, seed=cfg.seed, move_error_fraction=e,
-            anneal=AnnealSettings(trials_per_sp=cfg.trials_per_sp, reassign=True),
+            anneal=AnnealSettings(trials_per_sp=cfg.trials_per_sp, moves="reassign"),
         )
     )  # fmt: skip
     return run.yields["total"]["target_yield_pct"], allocation_of(run)

@@ -105,13 +105,30 @@ def _yield_section(summary: dict) -> str:
     bounds = [["max-flow (conflicts ignored)", b["max_flow"]["target_yield_pct"]]]
     if "lp" in b:
         bounds.append(["LP relaxation", b["lp"]["target_yield_pct"]])
+    if "certified" in b:
+        bounds.append(["certified bound (Lagrangian / max-flow / LP, least)",
+                       b["certified"]["target_yield_pct"]])  # fmt: skip
     if "exact" in b:
         ex = b["exact"]
         state = "optimal" if ex["optimal"] else f"not proven ({ex['status']})"
         bounds.append([f"exact optimum, MILP ({state})", ex["target_yield_pct"]])
     bounds.append(["annealing (this allocation)", y["total"]["target_yield_pct"]])
     parts.append(_table(["bound", "target yield %"], bounds))
+    if summary.get("light"):
+        parts.append(_light_line(summary["light"]))
     return "\n".join(parts)
+
+
+def _light_line(light: dict) -> str:
+    """summary.json's ``light`` (the allocated tilts' losses, no positioning) as a paragraph."""
+    return (
+        f"<p>Light lost to tilt as allocated (every fibre at its target; optics "
+        f"{_esc(light['optics'])}, focus {_esc(light['focus_mode'])}, noise regime "
+        f"{_esc(light['noise_regime'])}): {light['fibres']} fibres, rms tilt "
+        f"{_num(light['tilt_rms'], '.3f')}, S/N loss {_num(light['mean_sn_loss_pct'])}%, speed "
+        f"loss {_num(light['mean_speed_loss_pct'])}%, yield x (1 - speed loss) "
+        f"{_num(light['yield_times_speed_pct'])}%.</p>"
+    )
 
 
 def _check_rows(checks: dict) -> list[list]:

@@ -41,11 +41,16 @@ __all__ = ["STAGES", "run_pipeline"]
 
 
 def _write_allocation(cfg: dict, progress: bool, max_memory_gb):
+    """The allocation stage's writer: the allocation with its light summary, as ``allocate``
+    writes it."""
+
     def write(folder: Path) -> None:
+        from echidna_sim.optics.allocation_light import allocation_light
+
         run = run_allocation(allocation_config(cfg), progress=progress,
                              max_memory_gb=max_memory_gb,
                              workers=cfg["allocate"].get("workers"))  # fmt: skip
-        write_allocation(run, folder)
+        write_allocation(run, folder, extra={"light": allocation_light(run)})
 
     return write
 
