@@ -12,7 +12,8 @@ moves). Every target on it keeps its count except t0, which gains one. A step is
 its new candidate conflicts with no node that stays chosen once the path up to it is applied (the
 current choices, less the nodes the path leaves, plus those it takes), so the finished chain is a
 valid state. The first complete chain that raises the merit (``objective``) strictly is applied
-(a complete one that does not is dropped and the search goes on); then the next target. Everything is in fixed orders: no random numbers.
+(a complete one that does not is dropped and the search goes on); then the next target.
+Everything is in fixed orders: no random numbers.
 
 ``find_chains`` is compiled by numba; ``find_chains.py_func`` is the same algorithm in Python,
 the reference the tests compare it with.

@@ -130,6 +130,7 @@ def _envelope(
     pairs = tree.query_pairs(2.0 * offset + model.clearance_mm, output_type="ndarray")
     pairs = pairs.astype(np.int64)
     dh = homes.base_xy_mm[pairs[:, 0]] - homes.base_xy_mm[pairs[:, 1]]
+
     def chunk(sel):
         return envelope_conflict_pairs(
             regions,

@@ -249,6 +249,7 @@ def merit_milp(
         (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
         shape=(r0, n + n_v + n),
     )
+
     def fill(y):
         x = y[:n]
         if mt.size:

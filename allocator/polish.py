@@ -1,23 +1,25 @@
 """Large-neighbourhood polish after the annealing: windows of the focal plane re-solved exactly.
 
-A window is every fibre (all passes) of the enabled spines within ``window_radius_pitch`` pitches
+A window is every fibre (all passes) of the enabled spines within ``polish_radius_pitch`` pitches
 of a centre spine; with every other fibre held at its current choice, the window's merit MILP
 (``objective.merit_milp``, the annealing's own merit) is solved by HiGHS and the window takes the
 solution when it raises the merit. The current choice is always feasible for the window, so no
-window can lower the merit, and the polish never makes a conflict (the MILP holds every constraint
-of the annealing).
+window can lower the merit, and the polish never makes a conflict (the MILP holds every
+constraint of the annealing).
 
 Budget and determinism. Each round centres windows on the defects of the current allocation (the
 spines of parked fibres that have candidates, and the least tilted spine of every reachable target
 still short of its observations) or, when the merit tells a fibre's candidates apart (a tilt or
 PRIORITY term, so that a window without a defect may still gain), on every spine; in an order
-drawn from the seed and the round, skipping a centre already inside a window of the round. Windows are grouped, in that order, into batches of
-windows that cannot see each other (no target in common, no conflict between their fibres'
-choices), so a batch solved all at once from one state is the same as solved one by one, and the
-batches run on any number of worker threads with the same result. The work is bounded by rounds,
-windows and a HiGHS node limit, never by the clock: the per-window time cap is a safety net whose
-hits are counted and reported (a hit window keeps its best solution found, which may then depend
-on the machine).
+drawn from the seed and the round, skipping a centre already inside a window of the round.
+Windows are grouped, in that order, into batches of windows that cannot see each other (no target
+in common, no conflict between their fibres' choices), so a batch solved all at once from one
+state is the same as solved one by one, and the batches run on any number of worker threads with
+the same result. The work is bounded by rounds, windows and a HiGHS node limit, never by the
+clock: the per-window time cap is a safety net whose hits are counted and reported (a window
+that hits it keeps the best solution found, which may then depend on the machine).
+
+``ejection_chains`` (the driver of ``_chain_kernel``) lives here too: the other exact-move stage.
 """
 
 from __future__ import annotations

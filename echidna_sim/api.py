@@ -101,10 +101,9 @@ def allocate(catalog="poisson", design: str = "desi-echidna", passes: int | None
     file); returns the ``AllocationFolder`` that ``echidna-sim allocate`` would write.  Options:
     e.g. ``field_deg``, ``trials_per_sp``, ``tilt_weight``, ``exact``, ``disabled``."""
     from allocator import AllocationConfig, AnnealSettings, MeritModel, run_allocation
+    from allocator.polish import PolishSettings
     from echidna_sim.artifacts import allocation_of
     from echidna_sim.optics.speed import with_speed_table
-
-    from allocator.polish import PolishSettings
 
     classes = {"config": AllocationConfig, "anneal": AnnealSettings, "merit": MeritModel,
                "polish": PolishSettings}  # fmt: skip

@@ -48,8 +48,8 @@ def small(args) -> int:
     from allocator import run_allocation
     from allocator.objective import allocation_merit, merit_milp, solve_merit_milp
 
-    print(f"{'field':<17}{'seed':>5}{'optimum':>10}  " + "".join(f"{m + ' gap %':>16}" for m in MOVES)
-          + "   MILP s")  # fmt: skip
+    heads = "".join(f"{m + ' gap %':>16}" for m in MOVES)
+    print(f"{'field':<17}{'seed':>5}{'optimum':>10}  {heads}   MILP s")
     gaps = {m: [] for m in MOVES}
     walls = {m: [] for m in MOVES}
     for label, design, field_deg, passes, tilt in SMALL:

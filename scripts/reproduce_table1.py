@@ -71,7 +71,12 @@ def main(argv=None) -> int:
         print(f"{geometry}: {mock.catalog.n_targets} targets ...", flush=True)
         t0 = time.perf_counter()
         res = run_survey(
-            pos, homes, mock, merit, AnnealSettings(trials_per_sp=args.trials_per_sp, moves="paper"), args.seed
+            pos,
+            homes,
+            mock,
+            merit,
+            AnnealSettings(trials_per_sp=args.trials_per_sp, moves="paper"),
+            args.seed,
         )
         seconds = time.perf_counter() - t0
         y = res.yields

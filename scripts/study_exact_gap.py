@@ -41,7 +41,9 @@ def main(argv=None) -> int:
             for reassign in (False, True):
                 r = anneal(
                     p.problem,
-                    AnnealSettings(trials_per_sp=args.trials_per_sp, reassign=reassign, moves="paper"),
+                    AnnealSettings(
+                        trials_per_sp=args.trials_per_sp, reassign=reassign, moves="paper"
+                    ),
                     seed,
                 )
                 made = int(r.nobs.sum())

@@ -42,7 +42,11 @@ def main(argv=None) -> int:
         for reassign in (False, True):
             ys, rates = [], []
             for seed in range(args.seeds):
-                r = anneal(p.problem, AnnealSettings(trials_per_sp=budget, reassign=reassign, moves="paper"), seed)
+                r = anneal(
+                    p.problem,
+                    AnnealSettings(trials_per_sp=budget, reassign=reassign, moves="paper"),
+                    seed,
+                )
                 ys.append(p.target_yield_pct(r.nobs))
                 rates.append(r.trials_per_second)
             row[reassign] = (statistics.median(ys), statistics.median(rates))

@@ -52,7 +52,8 @@ def given_above(run, level, k) -> int:
 
 def config(priority: str, field_deg: float, seed: int, trials: float) -> AllocationConfig:
     return AllocationConfig(geometry="desi-echidna", catalog="<table>", field_deg=field_deg,
-                            passes=2, seed=seed, anneal=AnnealSettings(trials_per_sp=trials, moves="paper"),
+                            passes=2, seed=seed,
+                            anneal=AnnealSettings(trials_per_sp=trials, moves="paper"),
                             priority=priority, ra_cen_deg=RA0, dec_cen_deg=DEC0,
                             lp=False)  # fmt: skip
 

@@ -535,8 +535,7 @@ def _npz_set(key, index, value):
 
 def _first_allocated_tid(t):
     data = np.array(t["TARGETID"])
-    data[0] = data.max() + 1000  # an allocated target no longer in targets.fits
-    t["TARGETID"] = data
+    t["TARGETID"] = data + data.max() + 1000  # every allocated target no longer in targets.fits
 
 
 def _npz_pop(key):

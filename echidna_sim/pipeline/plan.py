@@ -7,10 +7,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from allocator import AllocationConfig, AnnealSettings, MeritModel
-from allocator.polish import PolishSettings
 from allocator.catalog import read_catalog
 from allocator.errors import InputError
 from allocator.pipeline import MOCK_CATALOGS, estimate_resources, resolve_positioner, resolve_tiles
+from allocator.polish import PolishSettings
 from echidna_sim.design import (
     load_design,
     load_optics_preset,

@@ -29,13 +29,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from allocator import AllocationConfig, AnnealSettings, MeritModel, load_positioner
-from allocator.polish import PolishSettings
 from allocator.errors import InputError
 from allocator.params import ParameterError, check_fields, check_value, describe, fields_of, param
 from allocator.pipeline import MOCK_CATALOGS
+from allocator.polish import PolishSettings
 from allocator.resources import MemoryLimit
-from allocator.workers import Workers
 from allocator.sky import read_tiles
+from allocator.workers import Workers
 from echidna_sim.collide.check import CheckConfig
 from echidna_sim.design import load_optics_preset, load_spine_preset
 from echidna_sim.optics.losses import LossesConfig
