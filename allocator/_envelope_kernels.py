@@ -116,13 +116,14 @@ def _exact_conflict(regions, a, b, ph, dhx, dhy, clearance, px, py, lo, buf_x, b
 
 @njit
 def envelope_conflict_pairs(
-    regions, bounds, fibre_ptr, n_cand, spine_pairs, pair_dh, n_spines, n_passes, clearance
+    regions, bounds, union, fibre_ptr, n_cand, spine_pairs, pair_dh, n_spines, n_passes, clearance
 ):
     """All conflicting node pairs between neighbouring spines, phase by phase.
 
     Nodes are candidates ``0..n_cand-1`` (grouped by fibre f = pass * n_spines + spine through
     ``fibre_ptr``) and parked pseudo-nodes ``n_cand + f``. ``regions`` (N, 2 phases, 2 discs, 3),
-    ``bounds`` (N, 2 phases, 3). Returns arrays (a, b) with a < b.
+    ``bounds`` (N, 2 phases, 3), ``union`` (N, 3) a disc holding both phases' bounding discs (one
+    prefilter rules out both phases of most pairs). Returns arrays (a, b) with a < b.
     """
     cap = 1 << 20
     out_a = np.empty(cap, dtype=np.int64)
@@ -149,6 +150,12 @@ def envelope_conflict_pairs(
                     b = nodes_j[y]
                     if a >= n_cand and b >= n_cand:
                         continue  # two parked spines never collide
+                    # both phases at once: a disc holding both phases' bounding discs
+                    ux, uy = _segment_closest_to_origin(
+                        dhx, dhy, union[a, 0] - union[b, 0], union[a, 1] - union[b, 1]
+                    )
+                    if np.hypot(ux, uy) - (union[a, 2] + union[b, 2]) >= clearance:
+                        continue
                     hit = False
                     for ph in range(2):
                         # the prefilter of ``regions_conflict``, inline: a call per pair costs

@@ -20,7 +20,7 @@ from ._envelope_kernels import envelope_conflict_pairs
 from .arrays import unique_sorted
 from .candidates import Candidates
 from .catalog import Catalog
-from .envelopes import EnvelopeModel, candidate_regions, parked_regions
+from .envelopes import EnvelopeModel, candidate_regions, enclosing_discs, parked_regions
 from .errors import InputError
 from .lattice import Homes
 from .positioner import Positioner
@@ -118,6 +118,7 @@ def _envelope(
     preg, pbnd = parked_regions(homes.home_xy_mm.reshape(-1, 2))
     regions = np.concatenate([creg, preg])
     bounds = np.concatenate([cbnd, pbnd])
+    union = enclosing_discs(bounds[:, 0], bounds[:, 1])
     reach = np.hypot(*(cbnd[:, :, :2] - home[:, None, :]).transpose(2, 0, 1)) + cbnd[:, :, 2]
     offset = max(pos.patrol_radius_mm, float(reach.max()))
     model = EnvelopeModel(e, pos.spine_length_mm, 0.5 * min_sep, pos.body_clearance_mm, offset)
@@ -135,6 +136,7 @@ def _envelope(
         return envelope_conflict_pairs(
             regions,
             bounds,
+            union,
             cands.fibre_ptr,
             cands.n,
             pairs[sel],

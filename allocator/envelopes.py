@@ -36,6 +36,7 @@ __all__ = [
     "cardioid_cover",
     "candidate_regions",
     "parked_regions",
+    "enclosing_discs",
     "envelopes_conflict",
 ]
 
@@ -150,10 +151,16 @@ def parked_regions(home_xy_mm: np.ndarray):
 
 def _bounding_discs(regions: np.ndarray) -> np.ndarray:
     """Smallest disc holding two discs, per region (exact for two discs)."""
-    c0, r0 = regions[..., 0, :2], regions[..., 0, 2]
-    c1, r1 = regions[..., 1, :2], regions[..., 1, 2]
+    return enclosing_discs(regions[..., 0, :], regions[..., 1, :])
+
+
+def enclosing_discs(d0: np.ndarray, d1: np.ndarray) -> np.ndarray:
+    """(..., 3) the smallest disc holding discs ``d0`` and ``d1`` (each (..., 3): x, y, r), with
+    a relative margin of 1e-12 against rounding."""
+    c0, r0 = d0[..., :2], d0[..., 2]
+    c1, r1 = d1[..., :2], d1[..., 2]
     sep = np.linalg.norm(c1 - c0, axis=-1)
-    out = np.empty(regions.shape[:-2] + (3,))
+    out = np.empty(d0.shape[:-1] + (3,))
     big = np.maximum(r0, r1)
     contains = sep + np.minimum(r0, r1) <= big
     rad = np.where(contains, big, 0.5 * (sep + r0 + r1))
