@@ -205,13 +205,15 @@ def run_allocation(
     max_memory_gb: float | None = None,
     catalog_table=None,
     workers: int | None = None,
+    window_runner=None,
 ) -> AllocationRun:
     """Run the whole allocation for ``cfg``.  Before the candidates and conflicts are built, their
     memory is estimated (``allocator.resources``) and checked against ``max_memory_gb`` (default:
     the memory available), with a one-line ``InputError`` above it.  ``catalog_table`` (an
     astropy Table) is the catalogue instead of ``cfg.catalog``, which then only labels it.
     ``workers`` threads (None: every core) share the conflicts and the window polish; the result
-    is the same for any number."""
+    is the same for any number. ``window_runner`` solves the polish's windows elsewhere (a Dask
+    cluster: ``echidna_sim.pipeline.dask_windows``), with the same result."""
     workers = resolve_workers(workers)
     timings = {}
     t = time.perf_counter()
@@ -269,7 +271,7 @@ def run_allocation(
         prob = make_problem(cands, conf, cat.numobs, homes.disabled, cfg.merit)
         result = search(
             prob, cands, conf, cat.numobs, homes.disabled, prob.reobs, cfg.anneal, cfg.polish,
-            cfg.seed, homes.base_xy_mm, pos.pitch_mm, workers, progress,
+            cfg.seed, homes.base_xy_mm, pos.pitch_mm, workers, progress, window_runner,
         )  # fmt: skip
     timings["anneal"] = result.seconds
     if result.search is not None:

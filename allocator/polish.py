@@ -37,7 +37,7 @@ from .objective import allocation_merit, merit_milp, solve_merit_milp, state_cou
 from .params import check_fields, param
 from .workers import map_threads
 
-__all__ = ["PolishSettings", "PolishResult", "polish", "ejection_chains"]
+__all__ = ["PolishSettings", "PolishResult", "polish", "solve_window", "ejection_chains"]
 
 
 @dataclass(frozen=True)
@@ -110,8 +110,13 @@ def polish(
     settings: PolishSettings,
     seed: int,
     workers: int = 1,
+    runner=None,
 ) -> PolishResult:
-    """Polish ``choice`` (node per fibre) by exact window re-solves (module docstring)."""
+    """Polish ``choice`` (node per fibre) by exact window re-solves (module docstring).
+
+    ``runner(problem, state, fibres_list, settings)``, when given, solves a batch's windows
+    elsewhere (``echidna_sim``'s Dask runner) and returns ``solve_window``'s results in order;
+    by default they run on ``workers`` threads. Either way the result is the same."""
     t0 = time.perf_counter()
     choice = np.asarray(choice, np.int64).copy()
     n_c, n_s = cands.n, cands.n_spines
@@ -124,6 +129,7 @@ def polish(
     tree = cKDTree(spine_xy_mm)
     radius = settings.polish_radius_pitch * pitch_mm
     fibre_of_node = np.concatenate([cands.fibre, np.arange(n_f)])
+    problem = (cands, conf, numobs, reobs)
     windows = improved = batches = hits = 0
     for rnd in range(settings.polish_rounds):
         blocked, nobs = state_counts(cands, conf, choice, numobs.size)
@@ -147,25 +153,16 @@ def polish(
                 wins.append(_window(cands, conf, fib, fibre_of_node, n_c))
         for batch in _batches(wins, numobs.size, n_f):
             batches += 1
-
-            def solve(win, blocked=blocked, nobs=nobs):
-                free = np.zeros(n_f, bool)
-                free[win["fibres"]] = True
-                prob = merit_milp(cands, conf, numobs, reobs, free, choice, blocked, nobs)
-                cur = choice[win["fibres"]]
-                start = prob.start(cur[cur < n_c])
-                before = prob.objective(start)
-                sol = solve_merit_milp(prob, settings.polish_time_cap_s, settings.polish_node_limit)
-                hit = "time limit" in sol["status"].lower()
-                if sol["y"] is None or not sol["merit"] > before + 1e-9 * max(1.0, abs(before)):
-                    return None, hit
-                x = sol["y"][: prob.n_x] > 0.5
-                new = n_c + win["fibres"]  # parked unless a candidate is chosen
-                pick = prob.cands_free[x]
-                new[np.searchsorted(win["fibres"], cands.fibre[pick])] = pick
-                return new, hit
-
-            out = map_threads(solve, batch, workers)
+            state = (choice, blocked, nobs)
+            fibres = [w["fibres"] for w in batch]
+            if runner is None:
+                out = map_threads(
+                    lambda f, state=state: solve_window(problem, state, f, settings),
+                    fibres,
+                    workers,
+                )
+            else:
+                out = runner(problem, state, fibres, settings)
             for win, (new, hit) in zip(batch, out, strict=True):
                 windows += 1
                 hits += int(hit)
@@ -179,6 +176,28 @@ def polish(
         choice, nobs, merit0, merit1, settings.polish_rounds, windows, improved, batches, hits,
         time.perf_counter() - t0, obs0, int(np.count_nonzero(choice < n_c)),
     )  # fmt: skip
+
+
+def solve_window(problem: tuple, state: tuple, fibres: np.ndarray, settings: PolishSettings):
+    """Re-solve the window of ``fibres`` (sorted) exactly with the rest of ``state`` (choice,
+    blocked, nobs) held; (new nodes of those fibres or None when the merit does not rise,
+    whether the safety cap was hit). ``problem`` is (candidates, conflicts, numobs, reobs)."""
+    cands, conf, numobs, reobs = problem
+    choice, blocked, nobs = state
+    n_c = cands.n
+    free = np.zeros(choice.size, bool)
+    free[fibres] = True
+    prob = merit_milp(cands, conf, numobs, reobs, free, choice, blocked, nobs)
+    cur = choice[fibres]
+    before = prob.objective(prob.start(cur[cur < n_c]))
+    sol = solve_merit_milp(prob, settings.polish_time_cap_s, settings.polish_node_limit)
+    hit = "time limit" in sol["status"].lower()
+    if sol["y"] is None or not sol["merit"] > before + 1e-9 * max(1.0, abs(before)):
+        return None, hit
+    pick = prob.cands_free[sol["y"][: prob.n_x] > 0.5]
+    new = n_c + fibres  # parked unless a candidate is chosen
+    new[np.searchsorted(fibres, cands.fibre[pick])] = pick
+    return new, hit
 
 
 def _weights_differ_within_fibres(cands) -> bool:

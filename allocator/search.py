@@ -41,6 +41,7 @@ def search(
     pitch_mm: float,
     workers: int = 1,
     progress: bool = False,
+    window_runner=None,
 ) -> AnnealResult:
     """Anneal ``prob`` and, for ``--moves chains``, improve the result (module docstring)."""
     res = anneal(prob, settings, seed, progress=progress)
@@ -69,7 +70,7 @@ def search(
     if ps.polish_rounds > 0:
         pol = polish(
             cands, conf, numobs, reobs, disabled_fibre, spine_xy_mm, pitch_mm, choice, ps, seed,
-            workers,
+            workers, window_runner,
         )  # fmt: skip
         choice = pol.choice
         stages["polish"] = {"merit": pol.merit_after, "observations": pol.observations_after,

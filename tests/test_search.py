@@ -247,3 +247,22 @@ def test_bad_polish_settings_are_one_line_errors():
     with pytest.raises(ParameterError, match="moves"):
         AnnealSettings(moves="best")
     assert dataclasses.replace(AnnealSettings(), moves="paper").trials == 1e5
+
+
+def test_window_polish_on_dask_equals_local_threads():
+    from dask.distributed import LocalCluster
+
+    from echidna_sim.pipeline.dask_windows import WindowRunner
+
+    cfg = AllocationConfig(field_deg=0.25, passes=2, seed=10, lp=False,
+                           merit=MeritModel(tilt_weight="quadratic"))  # fmt: skip
+    local = run_allocation(cfg, workers=2)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                      dashboard_address=None) as cluster:  # fmt: skip
+        runner = WindowRunner(cluster.scheduler_address)
+        try:
+            remote = run_allocation(cfg, workers=1, window_runner=runner)
+        finally:
+            runner.close()
+    assert remote.result.search["stages"]["polish"]["windows"] > 0
+    assert np.array_equal(local.result.choice, remote.result.choice)

@@ -76,6 +76,8 @@ def add_allocate_parser(sub) -> None:
     add_options(a, MeritModel, _MERIT)
     add_options(a, PolishSettings, _POLISH)
     add_workers_option(a)
+    a.add_argument("--scheduler", metavar="ADDRESS", help="solve the window polish on the Dask "
+                   "scheduler at ADDRESS (the same result as local threads)")  # fmt: skip
     a.add_argument(
         "--no-quench",
         action="store_true",
@@ -173,9 +175,18 @@ def run_allocate_command(args) -> int:
         disabled=_read_disabled(args.disabled) if args.disabled else (),
     )
     out = check_out_dir(args.out)
-    run = run_allocation(
-        cfg, progress=not args.no_progress, max_memory_gb=limit, workers=check_workers(args.workers)
-    )
+    workers = check_workers(args.workers)
+    runner = None
+    if args.scheduler:
+        from echidna_sim.pipeline.dask_windows import WindowRunner
+
+        runner = WindowRunner(args.scheduler)
+    try:
+        run = run_allocation(cfg, progress=not args.no_progress, max_memory_gb=limit,
+                             workers=workers, window_runner=runner)  # fmt: skip
+    finally:
+        if runner is not None:
+            runner.close()
     for note in run.notes:
         print(f"echidna-sim: note: {note}", file=sys.stderr)
     light = allocation_light(run)

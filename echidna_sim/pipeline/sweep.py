@@ -141,6 +141,8 @@ def run_point(cfg: dict, folder: str, report: bool) -> dict:
     """One point (on a worker): the resumable pipeline, then its row of results."""
 
     t0 = time.perf_counter()
+    if cfg["allocate"].get("workers") is None:  # the cluster already spreads the points
+        cfg = {**cfg, "allocate": {**cfg["allocate"], "workers": 1}}
     v = run_pipeline(cfg, folder, progress=False, report=report, log=None)
     summary = read_allocation(Path(folder) / "allocation").summary
     fib = summary["yields"]["by_spine_type"]
