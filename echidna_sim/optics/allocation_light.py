@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 
+from allocator import InputError
 from echidna_sim.design import load_design, optics_of
 from echidna_sim.optics.losses import tilt_geometry
 from echidna_sim.optics.model import OpticsModel, sn_factor
@@ -35,7 +36,8 @@ def allocation_optics(run) -> OpticsPreset | None:
     -------
     OpticsPreset or None
         The design's optics (``desi``'s for a positioner file of before designs, as ``losses``
-        takes them), or None for a design that is not a tilting spine or has no ``[optics]``.
+        takes them), or None for a design that is not a tilting spine, has no ``[optics]``, or
+        tilts beyond what the optics model holds.
     """
     positioner = run.positioner
     if not positioner.is_spine:
@@ -44,7 +46,10 @@ def allocation_optics(run) -> OpticsPreset | None:
     if optics is None:
         return None
     where = f"design {positioner.name!r}"
-    length_mm, patrol_mm = tilt_geometry(positioner.to_dict(), where)
+    try:
+        length_mm, patrol_mm = tilt_geometry(positioner.to_dict(), where)
+    except InputError:  # beyond the optics model (the losses stage skips it the same way)
+        return None
     return dataclasses.replace(optics, length_mm=length_mm, patrol_radius_mm=patrol_mm)
 
 

@@ -23,7 +23,7 @@ class WindowRunner:
         try:
             self.client = Client(address, timeout="20s")
         except (OSError, TimeoutError) as exc:
-            raise InputError(f"--scheduler {address}: cannot connect ({exc})") from None
+            raise InputError(f"cannot connect to the Dask scheduler at {address} ({exc})") from None
         self._problem = None  # (the problem object, its future)
 
     def __call__(self, problem, state, fibres, settings):
