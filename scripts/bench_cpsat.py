@@ -2,6 +2,7 @@
 
     pip install -e '.[cpsat]'          # OR-Tools: a development extra, not a dependency
     python scripts/bench_cpsat.py [--fields 1.0 1.5] [--seeds 1] [--tilt none quadratic]
+                                  [--factor 1 10]   # CP-SAT's time, times the default's
 
 For each field: the default `run_allocation` (moves chains, two workers) is timed from the
 candidates to the end of its search; CP-SAT then gets that many seconds (and two workers) on a
@@ -51,8 +52,10 @@ def cpsat(run, seconds: float, workers: int):
     solver.parameters.max_time_in_seconds = float(seconds)
     solver.parameters.num_search_workers = int(workers)
     status = solver.Solve(m)
-    chosen = np.array([i for i in range(c.n) if solver.Value(x[i])], np.int64)
-    return chosen, solver.StatusName(status), solver.BestObjectiveBound() / 1e6
+    found = status in (cp_model.OPTIMAL, cp_model.FEASIBLE)
+    chosen = np.array([i for i in range(c.n) if found and solver.Value(x[i])], np.int64)
+    bound = solver.BestObjectiveBound() / 1e6 if found else float("nan")
+    return chosen, solver.StatusName(status), bound
 
 
 def main(argv=None) -> int:
@@ -62,11 +65,13 @@ def main(argv=None) -> int:
     ap.add_argument("--tilt", nargs="+", default=["none", "quadratic"])
     ap.add_argument("--passes", type=int, default=5)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--factor", type=float, nargs="+", default=[1.0],
+                    help="CP-SAT's time as multiples of the default's (default 1)")  # fmt: skip
     args = ap.parse_args(argv)
     from allocator import AllocationConfig, MeritModel, run_allocation
     from allocator.objective import allocation_merit
 
-    print(f"{'field':>6}{'tilt':>10}{'seed':>5}{'default merit':>15}{'obs':>7}{'s':>6}"
+    print(f"{'field':>6}{'tilt':>10}{'seed':>5}{'default merit':>15}{'obs':>7}{'CP s':>6}"
           f"{'CP-SAT merit':>14}{'obs':>7}{'CP-SAT bound':>14}  status")  # fmt: skip
     for field_deg in args.fields:
         for tilt in args.tilt:
@@ -79,11 +84,12 @@ def main(argv=None) -> int:
                 num = run.catalog.numobs
                 reobs = cfg.merit.reobs_table(int(num.max()))
                 ours = allocation_merit(run.candidates, num, reobs, run.chosen)
-                chosen, status, bound = cpsat(run, wall, args.workers)
-                theirs = allocation_merit(run.candidates, num, reobs, chosen)
-                print(f"{field_deg:>6}{tilt:>10}{seed:>5}{ours:>15.3f}{run.chosen.size:>7}"
-                      f"{wall:>6.1f}{theirs:>14.3f}{chosen.size:>7}{bound:>14.3f}  {status}",
-                      flush=True)  # fmt: skip
+                for factor in args.factor:
+                    chosen, status, bound = cpsat(run, factor * wall, args.workers)
+                    theirs = allocation_merit(run.candidates, num, reobs, chosen)
+                    print(f"{field_deg:>6}{tilt:>10}{seed:>5}{ours:>15.3f}{run.chosen.size:>7}"
+                          f"{factor * wall:>6.1f}{theirs:>14.3f}{chosen.size:>7}{bound:>14.3f}"
+                          f"  {status}", flush=True)  # fmt: skip
     return 0
 
 
