@@ -17,6 +17,7 @@ from .focal_plane import fiducial_blocked
 from .lattice import Homes
 from .merit import MeritModel
 from .positioner import Positioner
+from .workers import map_threads
 
 __all__ = ["Candidates", "build_candidates"]
 
@@ -47,14 +48,23 @@ class Candidates(NamedTuple):
         return self.pass_index.astype(np.int64) * self.n_spines + self.spine
 
 
-def build_candidates(pos: Positioner, homes: Homes, cat: Catalog, merit: MeritModel) -> Candidates:
+def build_candidates(
+    pos: Positioner, homes: Homes, cat: Catalog, merit: MeritModel, workers: int = 1
+) -> Candidates:
     """Find every target within the reach of every enabled spine of a type it may go to, per
     pass: within the patrol radius and, for a theta-phi robot with an inner reach, not nearer
-    than ``reach_inner_mm`` to its home; never nearer a fiducial than its exclusion."""
+    than ``reach_inner_mm`` to its home; never nearer a fiducial than its exclusion.
+
+    Each (spine type, pass) is searched on its own, on ``workers`` threads; the pieces are
+    joined in that order, so the result does not depend on the number of workers."""
     s, p = homes.n_spines, homes.n_passes
     inner = pos.reach_inner_mm
-    blocked = {}  # pass -> (T,) bool, targets inside a fiducial's exclusion (None: no fiducials)
-    parts = []
+    # pass -> (T,) bool, targets inside a fiducial's exclusion (None: no fiducials)
+    blocked = [
+        fiducial_blocked(homes.fiducials_in_pass(k), cat.xy_in_pass(k), pos.fiducial_radius_mm)
+        for k in range(p)
+    ]
+    jobs = []
     for t in range(len(homes.type_names)):
         allowed = cat.target_type == t if cat.allowed_types is None else cat.allowed_types[:, t]
         tsel = np.flatnonzero(allowed)
@@ -66,27 +76,24 @@ def build_candidates(pos: Positioner, homes: Homes, cat: Catalog, merit: MeritMo
             key = 0 if cat.pass_xy_mm is None else k
             if key not in trees:
                 trees[key] = cKDTree(cat.xy_in_pass(k)[tsel])
-            tree_t = trees[key]
-            tree_s = cKDTree(homes.home_xy_mm[k, ssel])
-            hits = tree_s.sparse_distance_matrix(
-                tree_t, pos.patrol_radius_mm, output_type="ndarray"
-            )
-            if inner > 0:  # the annulus of a theta-phi robot
-                hits = hits[hits["v"] >= inner]
-            if k not in blocked:
-                blocked[k] = fiducial_blocked(
-                    homes.fiducials_in_pass(k), cat.xy_in_pass(k), pos.fiducial_radius_mm
-                )
-            if blocked[k] is not None:
-                hits = hits[~blocked[k][tsel[hits["j"]]]]
-            parts.append(
-                (
-                    np.full(hits.size, k, np.int16),
-                    ssel[hits["i"]].astype(np.int32),
-                    tsel[hits["j"]].astype(np.int32),
-                    hits["v"] / pos.patrol_radius_mm,
-                )
-            )
+            jobs.append((k, tsel, ssel, trees[key]))
+
+    def search(job):
+        k, tsel, ssel, tree_t = job
+        tree_s = cKDTree(homes.home_xy_mm[k, ssel])
+        hits = tree_s.sparse_distance_matrix(tree_t, pos.patrol_radius_mm, output_type="ndarray")
+        if inner > 0:  # the annulus of a theta-phi robot
+            hits = hits[hits["v"] >= inner]
+        if blocked[k] is not None:
+            hits = hits[~blocked[k][tsel[hits["j"]]]]
+        return (
+            np.full(hits.size, k, np.int16),
+            ssel[hits["i"]].astype(np.int32),
+            tsel[hits["j"]].astype(np.int32),
+            hits["v"] / pos.patrol_radius_mm,
+        )
+
+    parts = map_threads(search, jobs, workers)
     if parts:
         pidx, spine, target, tilt = (np.concatenate(x) for x in zip(*parts, strict=True))
     else:

@@ -243,7 +243,7 @@ def run_allocation(
     estimate = _estimate(cfg, pos, homes, cat.n_targets)
     check_memory(estimate, max_memory_gb)
     t = time.perf_counter()
-    cands = build_candidates(pos, homes, cat, cfg.merit)
+    cands = build_candidates(pos, homes, cat, cfg.merit, workers)
     timings["candidates"] = time.perf_counter() - t
     t = time.perf_counter()
     conf = build_conflicts(

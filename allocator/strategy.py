@@ -112,7 +112,7 @@ def run_survey(
         sub = _subset(cat, sel, need)
         sub_homes = _passes(homes, k0)
         m = dataclasses.replace(merit, first_pass=k0 + 1)
-        cands = build_candidates(pos, sub_homes, sub, m)
+        cands = build_candidates(pos, sub_homes, sub, m, workers)
         if stage == 0:
             reachable[sel[cands.target]] = True
         conf = build_conflicts(
