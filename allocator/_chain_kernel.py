@@ -21,15 +21,9 @@ the reference the tests compare it with.
 
 import numpy as np
 
+from ._anneal_kernel import switch
+from ._conflict_kernels import adjacent
 from ._jit import njit
-
-
-@njit
-def _adjacent(n, m, conf_ptr, conf_idx):
-    for k in range(conf_ptr[n], conf_ptr[n + 1]):
-        if conf_idx[k] == m:
-            return True
-    return False
 
 
 @njit
@@ -39,9 +33,9 @@ def _step_ok(c, node, parent, took, left, conf_ptr, conf_idx, blocked, count):
     path leaves and takes must be zero."""
     q = node
     while q >= 0:
-        if _adjacent(c, left[q], conf_ptr, conf_idx):
+        if adjacent(c, left[q], conf_ptr, conf_idx):
             count -= 1
-        if _adjacent(c, took[q], conf_ptr, conf_idx):
+        if adjacent(c, took[q], conf_ptr, conf_idx):
             count += 1
         q = parent[q]
     return count == 0
@@ -63,20 +57,6 @@ def _merit(wsum, n, need, reobs):
     if n <= 0:
         return 0.0
     return wsum * reobs[need - n]
-
-
-@njit
-def _switch(f, new, choice, conf_ptr, conf_idx, blocked, cand_target, nobs, n_cand):
-    old = choice[f]
-    for k in range(conf_ptr[old], conf_ptr[old + 1]):
-        blocked[conf_idx[k]] -= 1
-    if old < n_cand:
-        nobs[cand_target[old]] -= 1
-    for k in range(conf_ptr[new], conf_ptr[new + 1]):
-        blocked[conf_idx[k]] += 1
-    if new < n_cand:
-        nobs[cand_target[new]] += 1
-    choice[f] = new
 
 
 @njit
@@ -164,7 +144,7 @@ def find_chains(
                     continue
                 # c against the nodes chosen once the path and this step's leaving are applied
                 count = blocked[c]
-                if _adjacent(c, o, conf_ptr, conf_idx):
+                if adjacent(c, o, conf_ptr, conf_idx):
                     count -= 1
                 if count > 0 or at >= 0:
                     if not _step_ok(c, at, parent, took, left, conf_ptr, conf_idx, blocked, count):
@@ -204,7 +184,7 @@ def find_chains(
             if o < n_cand:
                 wsum[cand_target[o]] -= cand_weight[o]
             wsum[cand_target[c]] += cand_weight[c]
-            _switch(fib[q], c, choice, conf_ptr, conf_idx, blocked, cand_target, nobs, n_cand)
+            switch(fib[q], c, choice, conf_ptr, conf_idx, blocked, cand_target, nobs, n_cand)
             q = parent[q]
         applied += 1
     return applied, expanded

@@ -42,3 +42,20 @@ def exclusion_pairs(key_ptr, key_cands, cand_spine, close_pairs, n_targets, n_pa
                         out_a[n_out], out_b[n_out] = min(a, b), max(a, b)
                         n_out += 1
     return out_a[:n_out].copy(), out_b[:n_out].copy()
+
+
+@njit
+def adjacent(n, m, conf_ptr, conf_idx):
+    """Whether nodes n and m conflict, in the conflicts' CSR (each row's neighbours are sorted:
+    ``conflicts._symmetric_csr``), by binary search."""
+    lo, hi = conf_ptr[n], conf_ptr[n + 1]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        v = conf_idx[mid]
+        if v == m:
+            return True
+        if v < m:
+            lo = mid + 1
+        else:
+            hi = mid
+    return False

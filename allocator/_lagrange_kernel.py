@@ -10,25 +10,10 @@ compatibility of option pairs precomputed by ``block_compatibility``.
 import numpy as np
 from numba import prange
 
+from ._conflict_kernels import adjacent
 from ._jit import njit, njit_parallel
 
 MAX_BLOCK = 3
-
-
-@njit
-def _adjacent(n, m, conf_ptr, conf_idx):
-    lo, hi = conf_ptr[n], conf_ptr[n + 1]
-    # neighbours are sorted (the conflicts' CSR is built in order): binary search
-    while lo < hi:
-        mid = (lo + hi) // 2
-        v = conf_idx[mid]
-        if v == m:
-            return True
-        if v < m:
-            lo = mid + 1
-        else:
-            hi = mid
-    return False
 
 
 @njit
@@ -46,7 +31,7 @@ def block_compatibility(block_ptr, opt_node, pair_ptr, conf_ptr, conf_idx):
             for j in range(i + 1, MAX_BLOCK):
                 for x in range(block_ptr[b, i], block_ptr[b, i + 1]):
                     for y in range(block_ptr[b, j], block_ptr[b, j + 1]):
-                        out[k] = not _adjacent(opt_node[x], opt_node[y], conf_ptr, conf_idx)
+                        out[k] = not adjacent(opt_node[x], opt_node[y], conf_ptr, conf_idx)
                         k += 1
     return out
 

@@ -258,7 +258,7 @@ def test_window_polish_on_dask_equals_local_threads():
                            merit=MeritModel(tilt_weight="quadratic"))  # fmt: skip
     local = run_allocation(cfg, workers=2)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
-                      dashboard_address=None) as cluster:  # fmt: skip
+                      dashboard_address=":0") as cluster:  # fmt: skip
         runner = WindowRunner(cluster.scheduler_address)
         try:
             remote = run_allocation(cfg, workers=1, window_runner=runner)
