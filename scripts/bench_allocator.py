@@ -106,6 +106,8 @@ def one(spec: str) -> int:
 
 
 def full(args) -> int:
+    from allocator import AnnealSettings
+
     rows = [("chains", None), ("reassign", 1e4), ("paper", 1e4)]
     print(f"DESI Echidna {args.field_deg} deg, {args.passes} passes, seed {args.seed}, "
           f"{args.workers} workers; each row in its own process")  # fmt: skip
@@ -120,7 +122,7 @@ def full(args) -> int:
                              capture_output=True, text=True, check=True)  # fmt: skip
         r = json.loads(out.stdout.strip().splitlines()[-1])
         t = r["timings"]
-        tps = trials if trials is not None else 300.0
+        tps = AnnealSettings(moves=moves, trials_per_sp=trials).trials
         print(f"{moves:<10}{tps:>10.0e}{r['trials_per_s'] / 1e6:>11.2f}{r['yield_pct']:>9.3f}"
               f"{r['bound_pct']:>9.3f}{r['within_pct']:>9.3f}{r['wall_s']:>8.1f}"
               f"{t['conflicts']:>8.1f}{t['anneal']:>9.1f}{t.get('search_after_anneal', 0):>8.1f}"
