@@ -2,7 +2,7 @@
 table "Hardware, and the simulator before and after realism levels".
 
     python scripts/validate_hardware.py [--seeds 1 2 3 4 5 6 7 8] [--levels ideal hardware]
-        [--json-out FILE]
+        [--designs fmos 4most-aesop] [--json-out FILE]
 
 Whole fields on the fast move model (fitted to MuJoCo at the same level), each seed a fresh
 instrument (its failure population), allocation (Poisson targets) and metrology:
@@ -116,11 +116,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 9)))
     ap.add_argument("--levels", nargs="+", default=["ideal", "hardware"])
+    ap.add_argument("--designs", nargs="+", choices=list(FIELDS), default=list(FIELDS))
     ap.add_argument("--json-out")
     args = ap.parse_args()
     out = {}
     for level in args.levels:
-        for design, (_, _, _, zeniths) in FIELDS.items():
+        for design in args.designs:
+            zeniths = FIELDS[design][3]
             for z in zeniths:
                 try:
                     rows = [field_run(design, s, level, z) for s in args.seeds]

@@ -68,5 +68,19 @@ def main(argv=None) -> int:
     return 0
 
 
+def same_as_golden(fresh: dict, path) -> None:
+    """Assert that ``fresh`` (``demo_data``) equals the golden data at ``path``."""
+    with np.load(path) as z:
+        golden = {k: z[k] for k in z.files}
+    assert sorted(fresh) == sorted(golden)
+    for key, want in golden.items():
+        got = fresh[key]
+        assert got.shape == want.shape, key
+        if np.issubdtype(want.dtype, np.floating):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=0, equal_nan=True, err_msg=key)
+        else:
+            np.testing.assert_array_equal(got, want, err_msg=key)
+
+
 if __name__ == "__main__":
     sys.exit(main())

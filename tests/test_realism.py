@@ -14,8 +14,10 @@ from echidna_sim.physics.field import FieldSim
 from echidna_sim.physics.nonideal import ideal_spine_params, sample_spine_params
 from echidna_sim.physics.stepsize import (
     burst_scatter,
+    commissioned_drive_scale,
     drive_response,
     measure_step,
+    nominal_step_um,
     threshold_fraction,
     weak_gain,
 )
@@ -73,6 +75,25 @@ def test_no_step_below_the_threshold_and_linear_above(aesop_hw):
     t = threshold_fraction(aesop_hw)
     assert 0.35 < t < 0.65 and t == pytest.approx(-icpt / slope, abs=0.05)
     assert threshold_fraction(at("aesop", "ideal")) < 0.05  # the rigid seat: its dead zone only
+
+
+@pytest.mark.parametrize("design", ["4most-aesop", "desi-echidna", "despec-mohawk"])
+def test_the_drive_is_commissioned_to_the_design_step(design):
+    """The design's full drive is the one at which its nominal spine steps the design's step on
+    the compliant seat (within the value's 3 digits), and nothing at ``ideal``."""
+    p = load_spine_preset(design)
+    hardware = p.replace("realism", level="hardware")
+    scale = commissioned_drive_scale(hardware)
+    assert p.realism.full_drive_scale == pytest.approx(scale, abs=6e-4)
+    design_step = nominal_step_um(p.replace("realism", level="ideal"))
+    assert drive_response(hardware, [1.0])[0] == pytest.approx(design_step, rel=0.01)
+    assert scale > 1.1  # the threshold takes part of the design amplitude
+    ideal = p.replace("realism", level="ideal")
+    assert ideal.realism.applied().full_drive_scale == 1.0
+    assert ideal.full_drive_um == ideal.drive.amplitude_um
+    # the threshold, as a fraction of the full drive, falls with the commissioned drive
+    assert 0.3 < threshold_fraction(hardware) < threshold_fraction(
+        hardware.replace("realism", full_drive_scale=1.0))  # fmt: skip
 
 
 def test_bursts_repeat_to_percent_at_full_drive_and_worse_near_threshold(aesop_hw):
@@ -164,9 +185,10 @@ def test_mujoco_seat_against_its_independent_coulomb_mindlin_reference(aesop_hw)
     """The compliant seat has no closed form: MuJoCo is checked against the 1-D model of
     ``coulomb.compliant_reference_steps_um`` (pad on the Mindlin spring, Coulomb friction,
     fixed-step integration).  They agree through the threshold; at full drive MuJoCo steps
-    ~20% less (docs/validation.md), which the bound here records rather than hides."""
+    ~20% less (docs/validation.md), which the bound here records rather than hides.  The
+    seat travels the amplitudes given (the driver's scale at 1)."""
     quiet = aesop_hw.replace("realism", friction_map_sigma=0.0, friction_cycle_sigma=0.0,
-                             amplitude_jitter_sigma=0.0)  # fmt: skip
+                             amplitude_jitter_sigma=0.0, full_drive_scale=1.0)  # fmt: skip
     full = None
     for amplitude in (0.06, 0.07, 0.08, 0.1):
         m = measure_step(quiet.replace("drive", amplitude_um=amplitude), cycles=10)
@@ -238,3 +260,7 @@ def test_a_stalled_spine_cannot_hold_the_field():
     out = _capped(learned, design, 2.0)
     assert out[0].tolist() == [120, 60]
     assert out[1].sum() <= 22 and out[2].sum() <= 162 and out[2, 0] > out[2, 1]
+    # the field's time box: no move outlasts the longest design plan of the field
+    boxed = _capped(learned, design, 2.0, field=1.0)
+    assert boxed.sum(axis=1).max() <= 152 and boxed[1].sum() == out[1].sum()
+    assert boxed[0].sum() > 145 and boxed[2].sum() > 145  # both still move, for the whole box

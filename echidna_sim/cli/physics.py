@@ -117,7 +117,7 @@ def run_stepsize(args) -> int:
         f"  tip speed       {speed:+.3f} mm/s; real-time factor {d['real_time_factor']:.2f}",
     ]
     if preset.realism.applied().seat == "mindlin":
-        from echidna_sim.physics.stepsize import threshold_fraction
+        from echidna_sim.physics.stepsize import commissioned_drive_scale, threshold_fraction
 
         lines[3] = lines[3].replace("rigid Coulomb  ", "Coulomb+Mindlin")
         t = threshold_fraction(preset)
@@ -125,6 +125,10 @@ def run_stepsize(args) -> int:
                  else "at every amplitude up to full: this drive does not step")  # fmt: skip
         lines.append(f"  realism         {preset.realism.level}: the seat's Mindlin compliance "
                      f"stops the drive {where}")  # fmt: skip
+        scale = preset.realism.applied().full_drive_scale
+        lines.append(f"  full drive      {scale:g} x the design amplitude as commissioned "
+                     f"(commissioning to the design step gives "
+                     f"{commissioned_drive_scale(preset):.3f})")  # fmt: skip
     if r.events:
         lines.append("  MEASUREMENT INVALID: the spine was halted by a contact fault")
         for e in r.events:

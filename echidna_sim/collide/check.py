@@ -81,11 +81,13 @@ def _path_slack_mm(cfg: CheckConfig, pos: Positioning) -> float:
         return 0.0
     try:
         preset = pos.report["spine_preset"]
-        step_um = float(preset["drive"]["amplitude_um"]) * (
-            float(preset["geometry"]["spine_length_mm"])
-            / float(preset["geometry"]["ball_radius_mm"])
-        )
-    except (KeyError, TypeError, ValueError):
+        realism = preset.get("realism") or {}
+        ideal = realism.get("level", "ideal") == "ideal"
+        scale = 1.0 if ideal else float(realism.get("full_drive_scale", 1.0))
+        geometry = preset["geometry"]
+        lever = float(geometry["spine_length_mm"]) / float(geometry["ball_radius_mm"])
+        step_um = float(preset["drive"]["amplitude_um"]) * scale * lever
+    except (AttributeError, KeyError, TypeError, ValueError):
         raise InputError(
             "positioning.json: no spine_preset drive and geometry to bound the path between "
             "samples; give --path-slack-um"

@@ -20,6 +20,10 @@ The physical causes (``echidna_sim/physics/field.py`` applies them in the MuJoCo
   shear force reaches ``mu N``, i.e. past a seat travel of ``mu N / k``, and springs back
   otherwise.  This is the drive's threshold (no motion below ~40% of full drive) and why the
   step grows roughly linearly above it;
+* the driver's full drive as commissioned (``full_drive_scale`` times the design's amplitude):
+  set, as an instrument's is, so that a nominal spine on its compliant seat steps the design's
+  step (the threshold takes part of the design amplitude; ``stepsize.commissioned_drive_scale``
+  derives it);
 * the ball's rocking on that compliance is damped by the pivot (``rocking_damping_ratio`` of the
   mode ``k R^2`` against the spine's inertia): the ball's magnetic seat and the fibre;
 * a friction coefficient that varies over the ball's surface (a seeded Gaussian random field in
@@ -94,6 +98,10 @@ class RealismParams:
                                          "alumina)", unit="GPa", gt=0)  # fmt: skip
     effective_shear_modulus_gpa: float = param(30.2, "contact shear modulus G* of ball and pad",
                                                unit="GPa", gt=0)  # fmt: skip
+    full_drive_scale: float = param(1.0, "the piezo driver's full drive as commissioned, a "
+                                    "multiple of the design's [drive] amplitude (derived: "
+                                    "stepsize.commissioned_drive_scale; ideal: 1)", gt=0,
+                                    le=3)  # fmt: skip
     rocking_damping_ratio: float = param(0.15, "damping ratio of the ball rocking on the seat's "
                                          "compliance", ge=0, le=2)  # fmt: skip
     friction_map_sigma: float = _frac(0.10, "fractional rms of friction over the ball's surface")
@@ -130,7 +138,11 @@ class RealismParams:
                 self, **{k: NOMINAL_SCALE * getattr(self, k) for k in _SCALED}
             )
         return dataclasses.replace(
-            self, seat="rigid", rocking_damping_ratio=0.0, **{k: 0.0 for k in _SCALED}
+            self,
+            seat="rigid",
+            rocking_damping_ratio=0.0,
+            full_drive_scale=1.0,
+            **{k: 0.0 for k in _SCALED},
         )
 
     @property

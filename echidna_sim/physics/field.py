@@ -236,7 +236,8 @@ class FieldSim:
         """Seat displacement [N, 2] (m) of the slow phase for drive ``direction`` [N] (-1 idle).
 
         The tip steps along ``+t``; the seat travels ``-t * a`` in the slow phase, with ``a`` the
-        commanded amplitude less the dead zone, times the gain of that direction and position.
+        commanded amplitude (a multiple of the design's, times the driver's commissioned
+        ``full_drive_scale``) less the dead zone, times the gain of that direction and position.
         """
         p = self.params
         out = np.zeros((self.n, 2))
@@ -250,7 +251,8 @@ class FieldSim:
         t = sign[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
         rel = self.tips_rel_mm()[i] / self.patrol_mm
         pos_gain = np.clip(1 + np.sum(rel * p.position_gain_per_patrol[i], axis=1), 0.0, None)
-        a_um = np.maximum(amplitude_um[i] - p.dead_zone_um[i], 0.0) * p.gain[i, j] * pos_gain
+        a_um = self.realism.full_drive_scale * amplitude_um[i]
+        a_um = np.maximum(a_um - p.dead_zone_um[i], 0.0) * p.gain[i, j] * pos_gain
         if self.rough is not None:
             a_um = a_um * self.rough.gain_factor(i, j)
         out[i] = -t * (a_um * 1e-6)[:, None]

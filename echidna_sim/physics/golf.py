@@ -81,6 +81,10 @@ class GolfSettings:
     cycle_cap_factor: float = param(2.0, "a move runs at most this many times the cycles the "
                                     "design steps need, so that a weak or stalled spine does "
                                     "not hold the whole field's move", gt=1)  # fmt: skip
+    field_cap_factor: float = param(1.0, "on rough hardware, an iteration's move lasts at most "
+                                    "this many times the longest move the design steps plan in "
+                                    "it; a slower spine goes on in the next iteration",
+                                    gt=0)  # fmt: skip
 
     def __post_init__(self):
         check_fields(self)
@@ -164,6 +168,9 @@ def run_golf(
     # the longest useful move is under the patrol radius; a weak spine must not stall the field
     max_cycles = int(1.5 * backend.patrol_mm * 1e3 / max(step_nominal.min(), 1e-3))
     tol_mm = settings.stop_for(noise_um) * 1e-3
+    # the field's time box binds on rough hardware only: at ideal the controller of before
+    rough = getattr(backend, "rough", None) is not None
+    field_cap = settings.field_cap_factor if rough else None
     wait = getattr(backend, "wait", None)
     n_measured = int(drive.sum())
 
@@ -225,8 +232,9 @@ def run_golf(
         req = np.full((n, 2), np.nan)
         req[go] = _requests(settings, last[go], targets_mm[go], iterations[go])
         dirs, counts = cal.plan(np.nan_to_num(req) * 1e3, max_cycles)
-        counts = _capped(counts, design.plan(np.nan_to_num(req) * 1e3, max_cycles)[1],
-                         settings.cycle_cap_factor)  # fmt: skip
+        planned = design.plan(np.nan_to_num(req) * 1e3, max_cycles)[1]
+        planned[~go] = 0
+        counts = _capped(counts, planned, settings.cycle_cap_factor, field_cap)
         counts[~go] = 0
         starts = true[-1]
         rec = backend.move(dirs, counts, record_every=settings.record_every)
@@ -238,7 +246,7 @@ def run_golf(
         rate = _drift_rate(end)
         # a tip ringing on the seat's compliance settles: rest on while any drifts (a creeping
         # one still drifts after them all); the rigid seat does not ring
-        for _ in range(SETTLE_RESTS if getattr(backend, "rough", None) is not None else 0):
+        for _ in range(SETTLE_RESTS if rough else 0):
             if not (rate > creep_limit).any():
                 break
             more = backend.rest(0.5 * settings.settle_ms * 1e-3)
@@ -348,12 +356,18 @@ def run_golf(
     )
 
 
-def _capped(counts: np.ndarray, design_counts: np.ndarray, factor: float) -> np.ndarray:
+def _capped(
+    counts: np.ndarray, design_counts: np.ndarray, factor: float, field: float | None = None
+) -> np.ndarray:
     """``counts`` [N, 2] scaled down where their total exceeds ``factor`` times the design
-    plan's (plus two cycles of rounding); never binding while the learned steps stay within a
-    factor of the design's."""
+    plan's (plus two cycles of rounding), or ``field`` times the longest design plan of the
+    field (``None``: no field cap); the first never binds while the learned steps stay within
+    a factor of the design's."""
     total = counts.sum(axis=1)
-    cap = np.floor(factor * design_counts.sum(axis=1)) + 2
+    design = design_counts.sum(axis=1)
+    cap = np.floor(factor * design) + 2
+    if field is not None and len(design):
+        cap = np.minimum(cap, np.floor(field * design.max()) + 2)
     over = total > cap
     if not over.any():
         return counts

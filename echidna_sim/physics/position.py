@@ -253,7 +253,7 @@ def positioning_dict(run: PositionRun) -> dict:
     e = cfg.golf.error_fraction
     fractions = np.array([f for fs in r.move_error_fraction for f in fs])
     lengths = np.array([v for vs in r.move_length_um for v in vs])
-    step = preset.drive.amplitude_um * preset.geometry.lever_ratio  # tip travel while stuck
+    step = preset.full_drive_um * preset.geometry.lever_ratio  # tip travel while stuck
     long = lengths >= 20 * step
     spines = []
     for i in range(len(sel.spine)):

@@ -186,6 +186,12 @@ class SpinePreset:
                 raise InputError(f"spine preset {self.name!r}: unknown key {section}.{key}")
         return dataclasses.replace(self, **{section: dataclasses.replace(current, **values)})
 
+    @property
+    def full_drive_um(self) -> float:
+        """The seat travel of a full-drive ramp as simulated: the design's amplitude times the
+        driver's commissioned ``full_drive_scale`` (1 at ``ideal``)."""
+        return self.drive.amplitude_um * self.realism.applied().full_drive_scale
+
     def to_dict(self) -> dict:
         return {"name": self.name, "description": self.description} | {
             s: asdict(getattr(self, s)) for s in _SECTIONS

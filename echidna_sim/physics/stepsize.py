@@ -26,6 +26,7 @@ __all__ = [
     "spine_constants",
     "drive_response",
     "threshold_fraction",
+    "commissioned_drive_scale",
     "weak_gain",
     "burst_scatter",
 ]
@@ -100,7 +101,8 @@ def reference_for(
     c = spine_constants(sim, axis=axis)
     dt = sim.model.opt.timestep
     p = sim.params
-    a_um = max(amplitude_um - p.dead_zone_um[0], 0.0) * p.gain[0, 2 * axis]
+    a_um = sim.realism.full_drive_scale * amplitude_um
+    a_um = max(a_um - p.dead_zone_um[0], 0.0) * p.gain[0, 2 * axis]
     if sim.rough is not None and np.isfinite(sim.rough.shear_stiffness_n_per_m[0]):
         m = sim.model
         return compliant_reference_steps_um(
@@ -167,7 +169,7 @@ def measure_step(
         cycles=cycles,
         friction=c.friction,
         preload_n=c.preload_n,
-        amplitude_um=d.amplitude_um,
+        amplitude_um=preset.full_drive_um,
         ramp_ms=d.ramp_ms,
         return_ms=d.return_ms,
         rate_hz=d.rate_hz,
@@ -244,6 +246,29 @@ def threshold_fraction(preset: SpinePreset) -> float:
 
 
 _THRESHOLD_CACHE: dict[str, float] = {}
+
+
+def commissioned_drive_scale(preset: SpinePreset, rtol: float = 1e-3) -> float:
+    """The full drive, as a multiple of the design's ``[drive]`` amplitude, at which a nominal
+    spine of ``preset`` on its compliant seat steps the design's step (the rigid seat's
+    ``nominal_step_um``): how an instrument's driver is set at commissioning, since the seat's
+    threshold takes part of the design amplitude.  Secant iterations on the measured response
+    (linear above the threshold); 1 for the rigid seat."""
+    base = preset.replace("realism", full_drive_scale=1.0)
+    if base.realism.applied().seat == "rigid":
+        return 1.0
+    want = nominal_step_um(base.replace("realism", level="ideal"))
+    f = [1.0, 1.3]
+    s = list(drive_response(base, f))
+    for _ in range(8):
+        if abs(s[-1] - want) <= rtol * want or s[-1] == s[-2]:
+            break
+        f.append(f[-1] + (want - s[-1]) * (f[-1] - f[-2]) / (s[-1] - s[-2]))
+        s.append(float(drive_response(base, [f[-1]])[0]))
+    if abs(s[-1] - want) > 0.01 * want:
+        raise ValueError(f"spine preset {preset.name!r}: no full drive steps the design's "
+                         f"{want:.3g} um (last {s[-1]:.3g} um at {f[-1]:.3g})")  # fmt: skip
+    return float(f[-1])
 
 
 def weak_gain(preset: SpinePreset) -> float:
