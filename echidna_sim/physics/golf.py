@@ -168,9 +168,8 @@ def run_golf(
     # the longest useful move is under the patrol radius; a weak spine must not stall the field
     max_cycles = int(1.5 * backend.patrol_mm * 1e3 / max(step_nominal.min(), 1e-3))
     tol_mm = settings.stop_for(noise_um) * 1e-3
-    # the field's time box binds on rough hardware only: at ideal the controller of before
-    rough = getattr(backend, "rough", None) is not None
-    field_cap = settings.field_cap_factor if rough else None
+    rough = getattr(backend, "rough", None) is not None  # ideal: the controller of before
+    field_cap = settings.field_cap_factor if rough else None  # the field's time box
     wait = getattr(backend, "wait", None)
     n_measured = int(drive.sum())
 
@@ -245,7 +244,7 @@ def run_golf(
         keep(end, skip_first=True)
         rate = _drift_rate(end)
         # a tip ringing on the seat's compliance settles: rest on while any drifts (a creeping
-        # one still drifts after them all); the rigid seat does not ring
+        # one still drifts after them all; the rigid seat does not ring)
         for _ in range(SETTLE_RESTS if rough else 0):
             if not (rate > creep_limit).any():
                 break
