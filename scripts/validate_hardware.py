@@ -2,7 +2,7 @@
 table "Hardware, and the simulator before and after realism levels".
 
     python scripts/validate_hardware.py [--seeds 1 2 3 4 5 6 7 8] [--levels ideal hardware]
-        [--designs fmos 4most-aesop] [--json-out FILE]
+        [--designs fmos 4most-aesop] [--field-cap-factor 1] [--json-out FILE]
 
 Whole fields on the fast move model (fitted to MuJoCo at the same level), each seed a fresh
 instrument (its failure population), allocation (Poisson targets) and metrology:
@@ -52,14 +52,14 @@ def measured_within(r, targets: np.ndarray, driven: np.ndarray, tol_um: float, k
     return float(np.mean(np.nan_to_num(err[driven], nan=np.inf) <= tol_um))
 
 
-def field_run(design: str, seed: int, level: str, zenith: float) -> dict:
+def field_run(design: str, seed: int, level: str, zenith: float, field_cap: float = 1.0) -> dict:
     field_deg, tol, iterations, _ = FIELDS[design]
     base = AllocationConfig(geometry=design, catalog="poisson", field_deg=field_deg, passes=1,
                             seed=seed, anneal=AnnealSettings(trials_per_sp=300))  # fmt: skip
     cfg, hardware = on_hardware(base, level)
     run = run_allocation(cfg)
     alloc = allocation_of(run, {"hardware": hardware} if hardware else None)
-    golf = GolfSettings(tolerance_um=tol, max_iterations=iterations)
+    golf = GolfSettings(tolerance_um=tol, max_iterations=iterations, field_cap_factor=field_cap)
     pos = run_position(PositionConfig(allocation="(memory)", pass_number=1, seed=seed,
                                       backend="fast", zenith_deg=zenith, realism=level,
                                       golf=golf), allocation=alloc)  # fmt: skip
@@ -117,6 +117,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 9)))
     ap.add_argument("--levels", nargs="+", default=["ideal", "hardware"])
     ap.add_argument("--designs", nargs="+", choices=list(FIELDS), default=list(FIELDS))
+    ap.add_argument("--field-cap-factor", type=float, default=GolfSettings().field_cap_factor,
+                    help="golf's field time box (a large value: none)")  # fmt: skip
     ap.add_argument("--json-out")
     args = ap.parse_args()
     out = {}
@@ -125,7 +127,8 @@ def main() -> None:
             zeniths = FIELDS[design][3]
             for z in zeniths:
                 try:
-                    rows = [field_run(design, s, level, z) for s in args.seeds]
+                    rows = [field_run(design, s, level, z, args.field_cap_factor)
+                            for s in args.seeds]  # fmt: skip
                 except InputError as exc:  # no fast model at this level and zenith
                     print(f"{level:8} {design:12} zd {z:>4g}: not run ({exc})", flush=True)
                     continue

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from allocator import InputError
 from allocator.params import ParameterError
 from echidna_sim.hardware.realism import WEAK_STEP_FRACTION
 from echidna_sim.physics.calibration import design_step_matrix
@@ -266,7 +267,7 @@ def commissioned_drive_scale(preset: SpinePreset, rtol: float = 1e-3) -> float:
         f.append(f[-1] + (want - s[-1]) * (f[-1] - f[-2]) / (s[-1] - s[-2]))
         s.append(float(drive_response(base, [f[-1]])[0]))
     if abs(s[-1] - want) > 0.01 * want:
-        raise ValueError(f"spine preset {preset.name!r}: no full drive steps the design's "
+        raise InputError(f"spine preset {preset.name!r}: no full drive steps the design's "
                          f"{want:.3g} um (last {s[-1]:.3g} um at {f[-1]:.3g})")  # fmt: skip
     return float(f[-1])
 
