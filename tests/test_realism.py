@@ -96,6 +96,16 @@ def test_the_drive_is_commissioned_to_the_design_step(design):
         hardware.replace("realism", full_drive_scale=1.0))  # fmt: skip
 
 
+def test_a_drive_that_cannot_reach_its_design_step_is_a_bad_input(monkeypatch):
+    import echidna_sim.physics.stepsize as stepsize
+    from allocator import InputError
+
+    monkeypatch.setattr(stepsize, "drive_response", lambda p, f: np.zeros(len(f)))  # no step
+    with pytest.raises(InputError, match="no full drive steps the design"):
+        stepsize.commissioned_drive_scale(at("aesop", "hardware"))
+    assert stepsize.commissioned_drive_scale(at("aesop", "ideal")) == 1.0  # the rigid seat
+
+
 def test_bursts_repeat_to_percent_at_full_drive_and_worse_near_threshold(aesop_hw):
     full = burst_scatter(aesop_hw, 1.0)
     near = burst_scatter(aesop_hw, threshold_fraction(aesop_hw) + 0.12)
