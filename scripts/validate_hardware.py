@@ -2,7 +2,7 @@
 table "Hardware, and the simulator before and after realism levels".
 
     python scripts/validate_hardware.py [--seeds 1 2 3 4 5 6 7 8] [--levels ideal hardware]
-        [--designs fmos 4most-aesop] [--field-cap-factor 1] [--json-out FILE]
+        [--designs fmos 4most-aesop] [--field-cap-factor F] [--json-out FILE]
 
 Whole fields on the fast move model (fitted to MuJoCo at the same level), each seed a fresh
 instrument (its failure population), allocation (Poisson targets) and metrology:
@@ -52,14 +52,15 @@ def measured_within(r, targets: np.ndarray, driven: np.ndarray, tol_um: float, k
     return float(np.mean(np.nan_to_num(err[driven], nan=np.inf) <= tol_um))
 
 
-def field_run(design: str, seed: int, level: str, zenith: float, field_cap: float = 1.0) -> dict:
+def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None) -> dict:
     field_deg, tol, iterations, _ = FIELDS[design]
     base = AllocationConfig(geometry=design, catalog="poisson", field_deg=field_deg, passes=1,
                             seed=seed, anneal=AnnealSettings(trials_per_sp=300))  # fmt: skip
     cfg, hardware = on_hardware(base, level)
     run = run_allocation(cfg)
     alloc = allocation_of(run, {"hardware": hardware} if hardware else None)
-    golf = GolfSettings(tolerance_um=tol, max_iterations=iterations, field_cap_factor=field_cap)
+    boxed = {} if field_cap is None else {"field_cap_factor": field_cap}  # None: golf's own
+    golf = GolfSettings(tolerance_um=tol, max_iterations=iterations, **boxed)
     pos = run_position(PositionConfig(allocation="(memory)", pass_number=1, seed=seed,
                                       backend="fast", zenith_deg=zenith, realism=level,
                                       golf=golf), allocation=alloc)  # fmt: skip
@@ -117,8 +118,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 9)))
     ap.add_argument("--levels", nargs="+", default=["ideal", "hardware"])
     ap.add_argument("--designs", nargs="+", choices=list(FIELDS), default=list(FIELDS))
-    ap.add_argument("--field-cap-factor", type=float, default=GolfSettings().field_cap_factor,
-                    help="golf's field time box (a large value: none)")  # fmt: skip
+    ap.add_argument(
+        "--field-cap-factor",
+        type=float,
+        help="golf's field time box (default golf's; a large value: none)",
+    )
     ap.add_argument("--json-out")
     args = ap.parse_args()
     out = {}

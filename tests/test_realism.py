@@ -195,8 +195,9 @@ def test_mujoco_seat_against_its_independent_coulomb_mindlin_reference(aesop_hw)
     """The compliant seat has no closed form: MuJoCo is checked against the 1-D model of
     ``coulomb.compliant_reference_steps_um`` (pad on the Mindlin spring, Coulomb friction,
     fixed-step integration).  They agree through the threshold; at full drive MuJoCo steps
-    ~20% less (docs/validation.md), which the bound here records rather than hides.  The
-    seat travels the amplitudes given (the driver's scale at 1)."""
+    ~20% less, a modelling error of the carriage's prescribed motion (docs/model.md), which
+    the bound here records until it is mended.  The seat travels the amplitudes given (the
+    driver's scale at 1)."""
     quiet = aesop_hw.replace("realism", friction_map_sigma=0.0, friction_cycle_sigma=0.0,
                              amplitude_jitter_sigma=0.0, full_drive_scale=1.0)  # fmt: skip
     full = None
