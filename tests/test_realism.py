@@ -211,6 +211,22 @@ def test_mujoco_seat_against_its_independent_coulomb_mindlin_reference(aesop_hw)
     assert abs(full.step_um - full.reference_step_um) < 0.3 * full.reference_step_um
 
 
+def test_a_pad_keeping_its_velocity_converges_on_the_reference(aesop_hw):
+    """The seat's mend in waiting (docs/model.md): with the pad's velocity continuous across
+    the carriage's prescribed jumps, MuJoCo's full-drive step converges on the reference as
+    the time step shrinks (the carried pad's 15-20% shortfall does not)."""
+    quiet = aesop_hw.replace("realism", friction_map_sigma=0.0, friction_cycle_sigma=0.0,
+                             amplitude_jitter_sigma=0.0, full_drive_scale=1.0)  # fmt: skip
+    rel = []
+    for dt in (1e-5, 2.5e-6):
+        m = measure_step(quiet.replace("contact", timestep_s=dt), cycles=10,
+                         pad_velocity="continuous")  # fmt: skip
+        rel.append(abs(m.step_um - m.reference_step_um) / m.reference_step_um)
+    assert rel[1] < 0.04 and rel[1] < 0.5 * rel[0] and rel[0] < 0.12
+    carried = measure_step(quiet, cycles=10)
+    assert carried.step_um < 0.9 * carried.reference_step_um  # the error it mends
+
+
 def test_fast_model_follows_mujoco_at_the_hardware_level(aesop_hw):
     """The fast model refitted on the rough physics against held-out MuJoCo spines (seed
     202; the fit used seed 7): the same golf, metrology and realism (two-sample KS)."""

@@ -33,6 +33,7 @@ class RoughContact:
         self.rngs = [np.random.default_rng(int(v)) for v in params.scatter_seed]
         self.log_gain_drift = np.zeros((n, params.gain.shape[1]))
         self.shear_stiffness_n_per_m = np.full(n, np.inf)
+        self.pad_dofs = None  # the rigid seat has no pad slides
         # a spine drawn without spreads (``ideal_spine_params``) has no map: friction is uniform
         self.has_map = np.any(params.friction_map_k != 0, axis=(1, 2))
         if r.seat == "mindlin":
@@ -45,6 +46,9 @@ class RoughContact:
         self.shear_stiffness_n_per_m = k
         for name in SHEAR_JOINTS:
             m.jnt_stiffness[[m.joint(f"s{i}_{name}").id for i in range(self.n)]] = k
+        self.pad_dofs = np.array(  # [N, 2] the pad's two slides
+            [[m.joint(f"s{i}_{name}").dofadr[0] for name in SHEAR_JOINTS] for i in range(self.n)]
+        )
         for i in range(self.n):  # the rocking mode: k r^2 against the inertia about the pivot
             b = m.body(f"s{i}_spine").id
             inertia = float(np.max(m.body_inertia[b])) + float(m.body_mass[b]) * float(

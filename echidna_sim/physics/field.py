@@ -103,6 +103,11 @@ def interleave(dirs: np.ndarray, counts: np.ndarray) -> list[np.ndarray]:
     return out
 
 
+# the compliant seat's pad at the carriage's prescribed velocity jumps: "carried" (the default,
+# a modelling error: docs/model.md) or "continuous" (only its spring ties it: the mend)
+PAD_VELOCITY = ("carried", "continuous")
+
+
 class FieldSim:
     """A field of spines at ``pivots_mm`` with per-spine ``params`` (see ``nonideal.py``)."""
 
@@ -114,6 +119,7 @@ class FieldSim:
         zenith_deg: float | None = None,
         islands: bool = False,
         prescribe: str = "phase",
+        pad_velocity: str = "carried",
     ):
         import mujoco
 
@@ -123,8 +129,8 @@ class FieldSim:
         self.n = len(self.pivots_mm)
         if params.n != self.n:
             raise ValueError("params and pivots disagree on the number of spines")
-        if prescribe not in ("phase", "step"):
-            raise ValueError("prescribe must be 'phase' or 'step'")
+        if prescribe not in ("phase", "step") or pad_velocity not in PAD_VELOCITY:
+            raise ValueError(f"prescribe must be 'phase' or 'step', pad_velocity in {PAD_VELOCITY}")
         self.params = params
         self.prescribe = prescribe
         zen = preset.nonideal.zenith_deg if zenith_deg is None else zenith_deg
@@ -162,6 +168,8 @@ class FieldSim:
                 params.stuck, STUCK_TORQUE_FACTOR * torque, 0.0
             )
         self.rough = RoughContact(m, params, preset, self.pivot_dof) if rough else None
+        continuous = pad_velocity == "continuous" and self.rough is not None  # PAD_VELOCITY
+        self.pad_dofs = self.rough.pad_dofs if continuous else None
         d = self.drive = preset.drive
         dt = m.opt.timestep
         self.n_slow = max(1, round(d.ramp_ms * 1e-3 / dt))
@@ -260,6 +268,9 @@ class FieldSim:
 
     def _set_seat(self, pos_m: np.ndarray, vel_ms: np.ndarray) -> None:
         d = self.data
+        if self.pad_dofs is not None:  # only the pad's spring ties it to the carriage
+            d.qvel[self.pad_dofs[:, 0]] -= vel_ms[:, 0] - d.qvel[self.vx]
+            d.qvel[self.pad_dofs[:, 1]] -= vel_ms[:, 1] - d.qvel[self.vy]
         d.qpos[self.qx], d.qpos[self.qy] = pos_m[:, 0], pos_m[:, 1]
         d.qvel[self.vx], d.qvel[self.vy] = vel_ms[:, 0], vel_ms[:, 1]
 

@@ -139,15 +139,18 @@ def measure_step(
     cycles: int = 20,
     prescribe: str = "phase",
     with_reference: bool = True,
+    pad_velocity: str = "carried",
 ) -> StepMeasurement:
-    """Drive one ideal spine (no spreads) of ``preset`` for ``cycles`` cycles along ``axis``."""
+    """Drive one ideal spine (no spreads) of ``preset`` for ``cycles`` cycles along ``axis``
+    (``pad_velocity``: ``FieldSim``'s)."""
     if axis not in ("x", "y"):
         raise ParameterError("axis", f"must be x or y, got {axis!r}")
     if not (isinstance(cycles, int) and 2 <= cycles <= 100000):
         raise ParameterError("cycles", f"must be an integer from 2 to 100000, got {cycles!r}")
     params = ideal_spine_params(preset, 1)
     params.dead_zone_um[:] = preset.nonideal.dead_zone_um
-    sim = FieldSim(preset, np.zeros((1, 2)), params, prescribe=prescribe)
+    sim = FieldSim(preset, np.zeros((1, 2)), params, prescribe=prescribe,
+                   pad_velocity=pad_velocity)  # fmt: skip
     if preset.drive.axes == 3 and axis == "y":
         raise ParameterError(
             "axis", "y needs a two-axis drive; this preset has three axes at 120 deg"
