@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     aesop = load_spine_preset("aesop").replace("realism", level=args.realism)
     e = 0.25
-    step = aesop.drive.amplitude_um * aesop.geometry.lever_ratio
+    step = aesop.full_drive_um * aesop.geometry.lever_ratio  # as position.py's long moves
     cases = {
         "aesop golf": (aesop, GolfSettings()),
         "aesop naive": (aesop, GolfSettings(scheme="naive")),

@@ -231,8 +231,7 @@ def run_golf(
         req = np.full((n, 2), np.nan)
         req[go] = _requests(settings, last[go], targets_mm[go], iterations[go])
         dirs, counts = cal.plan(np.nan_to_num(req) * 1e3, max_cycles)
-        planned = design.plan(np.nan_to_num(req) * 1e3, max_cycles)[1]
-        planned[~go] = 0
+        planned = design.plan(np.nan_to_num(req) * 1e3, max_cycles)[1]  # idle: no request
         counts = _capped(counts, planned, settings.cycle_cap_factor, field_cap)
         counts[~go] = 0
         starts = true[-1]
