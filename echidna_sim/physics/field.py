@@ -103,9 +103,9 @@ def interleave(dirs: np.ndarray, counts: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-# the compliant seat's pad at the carriage's prescribed velocity jumps: "carried" (the default,
-# a modelling error: docs/model.md) or "continuous" (only its spring ties it: the mend)
-PAD_VELOCITY = ("carried", "continuous")
+# the seat pad at the carriage's velocity jumps: "continuous" (only its spring ties it, as in
+# hardware) or "carried" (jerked with it: the error of before, kept for its study; docs/model.md)
+PAD_VELOCITY = ("continuous", "carried")
 
 
 class FieldSim:
@@ -119,7 +119,7 @@ class FieldSim:
         zenith_deg: float | None = None,
         islands: bool = False,
         prescribe: str = "phase",
-        pad_velocity: str = "carried",
+        pad_velocity: str = "continuous",
     ):
         import mujoco
 

@@ -27,6 +27,7 @@ __all__ = [
     "spine_constants",
     "drive_response",
     "threshold_fraction",
+    "ONSET_STEP_FRACTION",
     "commissioned_drive_scale",
     "weak_gain",
     "burst_scatter",
@@ -139,7 +140,7 @@ def measure_step(
     cycles: int = 20,
     prescribe: str = "phase",
     with_reference: bool = True,
-    pad_velocity: str = "carried",
+    pad_velocity: str = "continuous",
 ) -> StepMeasurement:
     """Drive one ideal spine (no spreads) of ``preset`` for ``cycles`` cycles along ``axis``
     (``pad_velocity``: ``FieldSim``'s)."""
@@ -238,18 +239,41 @@ def drive_response(preset: SpinePreset, fractions, cycles: int = 12) -> np.ndarr
     return steps[2:].mean(axis=0)
 
 
-def threshold_fraction(preset: SpinePreset) -> float:
-    """The fraction of full drive below which the spine does not step: the zero of the line
-    through its steps at 70% and 100% of full drive (0 for the rigid seat's dead zone alone)."""
+# the share of the full drive's step that counts as motion (the bench's "no motion below")
+ONSET_STEP_FRACTION = 0.02
+
+
+def _response_curve(preset: SpinePreset) -> tuple[np.ndarray, np.ndarray]:
+    """The measured response on a grid of 0.01 of full drive (steps made monotonic: the seat's
+    response is slightly bumpy), cached per quiet preset."""
     key = repr(_quiet(preset))
-    if key not in _THRESHOLD_CACHE:
-        lo, hi = drive_response(preset, [0.7, 1.0])
-        slope = (hi - lo) / 0.3
-        _THRESHOLD_CACHE[key] = float(np.clip(1.0 - hi / slope, 0.0, 1.0)) if slope > 0 else 1.0
-    return _THRESHOLD_CACHE[key]
+    if key not in _CURVE_CACHE:
+        gains = np.linspace(0.0, 1.0, 101)
+        _CURVE_CACHE[key] = gains, np.maximum.accumulate(drive_response(preset, gains))
+    return _CURVE_CACHE[key]
 
 
-_THRESHOLD_CACHE: dict[str, float] = {}
+_CURVE_CACHE: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _first_reaching(gains: np.ndarray, steps: np.ndarray, want: float) -> float:
+    """The drive at which the monotonic ``steps`` first reach ``want`` (linear interpolation)."""
+    first = int(np.argmax(steps >= want))
+    if first == 0:
+        return float(gains[0])
+    lo, hi, s_lo, s_hi = gains[first - 1], gains[first], steps[first - 1], steps[first]
+    return float(lo + (want - s_lo) / max(s_hi - s_lo, 1e-12) * (hi - lo))
+
+
+def threshold_fraction(preset: SpinePreset) -> float:
+    """The fraction of full drive below which the spine does not step: the lowest at which its
+    step reaches ``ONSET_STEP_FRACTION`` of the full drive's, in its measured response (the
+    rigid seat: its dead zone).  Above it the compliant seat's response is roughly linear and
+    slightly convex.  1 for a spine that does not step at full drive."""
+    gains, steps = _response_curve(preset)
+    if steps[-1] <= 0:
+        return 1.0
+    return _first_reaching(gains, steps, ONSET_STEP_FRACTION * steps[-1])
 
 
 def commissioned_drive_scale(preset: SpinePreset, rtol: float = 1e-3) -> float:
@@ -282,19 +306,8 @@ def weak_gain(preset: SpinePreset) -> float:
     measured response (soft just above the threshold)."""
     if preset.realism.applied().seat == "rigid":
         return WEAK_GAIN
-    key = repr(_quiet(preset))
-    if key not in _WEAK_CACHE:  # the response is soft near the threshold: measure, interpolate
-        gains = np.linspace(0.2, 1.0, 81)
-        steps = np.maximum.accumulate(drive_response(preset, gains))
-        want = WEAK_STEP_FRACTION * steps[-1]
-        first = int(np.argmax(steps >= want))
-        lo, hi = gains[first - 1], gains[first]
-        s_lo, s_hi = steps[first - 1], steps[first]
-        _WEAK_CACHE[key] = float(lo + (want - s_lo) / max(s_hi - s_lo, 1e-12) * (hi - lo))
-    return _WEAK_CACHE[key]
-
-
-_WEAK_CACHE: dict[str, float] = {}
+    gains, steps = _response_curve(preset)
+    return _first_reaching(gains, steps, WEAK_STEP_FRACTION * steps[-1])
 
 
 def burst_scatter(preset: SpinePreset, fraction: float, bursts: int = 8, seed: int = 5,
