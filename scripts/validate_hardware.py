@@ -14,8 +14,10 @@ instrument (its failure population), allocation (Poisson targets) and metrology:
 * 4MOST AESOP, 10 um: the share within 10 um and the time, the final rms;
 
 and on MuJoCo, one spine per design: the 10-cycle burst's repeatability at full drive and
-near the threshold, the step against the drive amplitude (the threshold), the two axes' step
-ratio and the direction asymmetry over the fit's spines.
+near the threshold (and at full drive over 12 drawn spines), the step against the drive
+amplitude (the threshold), the two axes' step ratio and the direction asymmetry over the fit's
+spines, and the fits' spread of steps; per field the share of driven spines golf gave up on, by
+fault.
 """
 
 from __future__ import annotations
@@ -71,6 +73,7 @@ def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None)
     err = np.hypot(*(r.true_xy_mm[-1] - targets).T)[driven] * 1e3
     conv = r.converged[driven]
     dead = int(np.sum(sel.role == "disabled"))
+    kinds = [{f.split(":")[0] for f in fs} for fs, d in zip(r.faults, driven, strict=True) if d]
     return {
         "spines": n_all,
         "allocated": int(driven.sum()),
@@ -88,6 +91,10 @@ def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None)
         "within_at_60s_pct": 100
         * measured_within(r, targets, driven, tol, int(np.sum(r.iteration_end_s <= 60.0))),
         "iterations_median": float(np.median(r.iterations_used[driven])),
+        **{
+            f"fault_{k}_pct": 100 * float(np.mean([k in f for f in kinds]))
+            for k in ("no_progress", "not_converged", "dead_axis")
+        },  # fmt: skip
     }
 
 
@@ -102,7 +109,19 @@ def drive_figures(design: str, level: str) -> dict:
            "burst_cv_full_pct": 100 * burst_scatter(preset, 1.0, 10, 11, 0.03),
            "burst_cv_near_threshold_pct": 100 * burst_scatter(preset, min(t + 0.1, 0.95),
                                                               10, 11, 0.03)}  # fmt: skip
+    spines = [100 * burst_scatter(preset, 1.0, 10, seed, 0.03) for seed in range(1, 13)]
+    out["burst_cv_full_pct_12_spines_min_median_max"] = np.percentile(
+        spines, [0, 50, 100]).round(2).tolist()  # fmt: skip
     if level != "ideal":
+        for z in FIELDS[design][3]:  # the fit's spread of steps, direction by direction
+            s = np.linalg.norm(np.asarray(load_fast_model(preset, z)["step_vectors_um"]), axis=1)
+            out[f"fit_zd{z:g}"] = {
+                "step_um_p5": round(float(np.percentile(s, 5)), 3),
+                "spines_with_a_direction_under_2um_pct": round(
+                    100 * float(np.mean(s.min(1) < 2)), 2
+                ),
+                "direction_median_um": np.median(s, axis=0).round(2).tolist(),
+            }
         fit = load_fast_model(preset, 0.0)
         s = np.linalg.norm(np.asarray(fit["step_vectors_um"]), axis=1)  # [M, D]
         axes = s[:, 0::2] + s[:, 1::2]
