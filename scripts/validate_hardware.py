@@ -5,8 +5,9 @@ table "Hardware, and the simulator before and after realism levels".
         [--designs fmos 4most-aesop despec-mohawk] [--field-cap-factor F] [--json-out FILE]
         [--golf KEY=VALUE ...] [--exposure-s S]
 
-``--golf`` (golf's settings, e.g. ``golf_moves=2 error_fraction=0.15``) and ``--exposure-s``
-(the designs' metrology step) are for sensitivity studies; the defaults are the designs'.
+``--golf`` (golf's settings, e.g. ``golf_moves=2 error_fraction=0.15 calibration_cycles=0``)
+and ``--exposure-s`` (the designs' metrology step) are for sensitivity studies; the defaults
+are the designs'.
 
 Whole fields on the fast move model (fitted to MuJoCo at the same level), each seed a fresh
 instrument (its failure population), allocation (Poisson targets) and metrology:
@@ -17,7 +18,10 @@ instrument (its failure population), allocation (Poisson targets) and metrology:
   plate (true positions: the residual distortion included), the reconfiguration time;
 * 4MOST AESOP, 10 um: the share within 10 um as measured by the last exposure up to 60 s, the
   share golf had stopped as converged by then (``converged_by_60s_pct``: a later exposure's
-  noise does not move a positioned fibre), the time and the final rms;
+  noise does not move a positioned fibre), the share whose tip is within 10 um in the
+  metrology's frame at 60 s (``frame_within_at_60s_pct``: the true error plus the camera's
+  static distortion, the positioning error without the exposure's noise), the time and the
+  final rms;
 * DESpec Mohawk, 10 um, as AESOP (its design stays at ``ideal``; ``--levels hardware`` shows
   why);
 
@@ -90,6 +94,11 @@ def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None,
     kinds = [{f.split(":")[0] for f in fs} for fs, d in zip(r.faults, driven, strict=True) if d]
     # when each spine's last move was measured (a converged spine stopped there)
     used = r.iterations_used
+    k60 = int(np.sum(r.iteration_end_s <= 60.0))  # iterations measured by 60 s
+    at60 = r.true_xy_mm[k60]
+    frame = at60 - targets  # in the metrology's frame: the true error plus its distortion
+    if pos.metrology is not None:
+        frame = frame + 1e-3 * pos.metrology.distortion_um_at(at60)
     moved_end = np.where(used > 0, r.iteration_end_s[np.maximum(used - 1, 0)], 0.0)
     return {
         "spines": n_all,
@@ -105,8 +114,8 @@ def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None,
         "final_rms_all_um": float(np.sqrt(np.mean(err**2))),
         "within_tol_true_pct": 100 * float(np.mean(err <= tol)),
         "instrument_s": r.instrument_s,
-        "within_at_60s_pct": 100
-        * measured_within(r, targets, driven, tol, int(np.sum(r.iteration_end_s <= 60.0))),
+        "within_at_60s_pct": 100 * measured_within(r, targets, driven, tol, k60),
+        "frame_within_at_60s_pct": 100 * float(np.mean(np.hypot(*frame.T)[driven] * 1e3 <= tol)),
         "converged_by_60s_pct": 100 * float(np.mean((r.converged & (moved_end <= 60.0))[driven])),
         "iterations_median": float(np.median(r.iterations_used[driven])),
         **{

@@ -106,9 +106,13 @@ def test_losses_use_the_physical_final_tips(allocated, tmp_path):
     a = Table.read(alloc / "allocation.fits")
     a = a[a["ASSIGNED"]]
     key = {(int(r["PASS"]), int(r["SPINE"])): float(r["TILT_DEG"]) for r in a}
-    # final tips within tens of um of the targets: the tilt angle barely changes
+    # the tilt angle changes by at most the final offset over the spine's length (a weak spine
+    # may end 100 um off; a positioned one, within tens of um, barely changes it)
+    length_mm = report["spine_geometry"]["length_mm"]
     for row in phys:
-        assert abs(row["TILT_DEG"] - key[int(row["PASS"]), int(row["SPINE"])]) < 0.01
+        bound_deg = 0.002 + np.degrees(1.2 * row["OFFSET_UM"] * 1e-3 / length_mm)
+        assert abs(row["TILT_DEG"] - key[int(row["PASS"]), int(row["SPINE"])]) < bound_deg
+    assert np.median(phys["OFFSET_UM"]) < 20.0
     assert np.all(t["OFFSET_UM"][t["SOURCE"] == "allocation"] == 0)
     rep = json.loads((out / "losses.json").read_text())
     assert rep["parameters"]["positioned_pass"] == 2

@@ -176,10 +176,12 @@ def test_position_command_writes_trajectories_and_report(aesop_allocation, tmp_p
         s = report["spines"][i]
         assert s["iterations"] == len(s["move_error_fraction"]) >= 1
         assert s["overshoot_um"] >= 0.0
-        # the first request is the golf point: on the line home -> target, D / (1 + e) out
-        offset = t["target_xy_mm"][i] - pivot[i]
-        want = pivot[i] + offset / 1.25
-        assert np.hypot(*(t["requested_xy_mm"][0, i] - want)) < 0.02
+        # the first request is the golf point: on the line start -> target, D / (1 + e) out
+        # (on rough hardware the step calibration before the field leaves a spine near home)
+        start = t["measured_xy_mm"][0, i]
+        want = start + (t["target_xy_mm"][i] - start) / 1.25
+        assert np.hypot(*(t["requested_xy_mm"][0, i] - want)) < 1e-6
+        assert np.hypot(*(start - pivot[i])) < 0.5  # the + and - bursts of 1.1 mm differ
 
 
 def test_position_region_and_naive(aesop_allocation, tmp_path):

@@ -343,3 +343,45 @@ def test_golf_on_rough_hardware_learns_locally_and_lets_slow_spines_move():
         out[name] = (np.median(later), np.mean(pos.result.converged[driven]))
     assert out["local"][0] < 0.9 * out["average"][0]  # 0.76 here (0.69-0.82 over seeds 2-4)
     assert out["local"][1] > out["average"][1] + 0.03
+
+
+def test_golf_starts_from_the_steps_measured_before_the_field(aesop_hw):
+    """On rough hardware golf's calibration starts from the steps measured before the field (a
+    burst per direction, seen by the instrument's metrology), drifted since: the measurement
+    agrees with a noise-free one of the same bursts, its exposures are not the field's, and the
+    first moves err far less than moves planned with the design's steps."""
+    from echidna_sim.hardware.metrology import Metrology, metrology_for
+    from echidna_sim.physics.calibration import measured_steps
+    from echidna_sim.physics.fast_model import FastBackend, load_fast_model, nominal_from_fit
+    from echidna_sim.physics.golf import GolfSettings, run_golf
+
+    n = 60
+    fit = load_fast_model(aesop_hw, 0.0)
+    pivots = np.stack([np.arange(n) * aesop_hw.geometry.pitch_mm, np.zeros(n)], axis=1)
+    nominal = nominal_from_fit(aesop_hw, fit, n)
+    drive = np.ones(n, bool)
+    steps = {}
+    for name, metro in (("instrument", metrology_for(aesop_hw, pivots, np.random.default_rng(4))),
+                        ("exact", Metrology(0.0, 0.0, np.random.default_rng(4)))):  # fmt: skip
+        backend = FastBackend(aesop_hw, pivots, fit, np.random.default_rng(3))
+        steps[name] = measured_steps(backend, metro, nominal, drive, 200, 0.01)
+    size = {k: np.linalg.norm(v, axis=1) for k, v in steps.items()}
+    ok = np.isfinite(size["instrument"]) & (size["exact"] > 0.5)
+    assert ok.mean() > 0.9  # dropouts keep the design's vector
+    assert np.percentile(np.abs(size["instrument"][ok] / size["exact"][ok] - 1), 95) < 0.03  # 1.4%
+    assert np.percentile(size["exact"] / 5.6, 5) < 0.6  # slow directions the design misses (0.35)
+
+    rng = np.random.default_rng(5)
+    radius = aesop_hw.geometry.patrol_radius_mm * np.sqrt(rng.uniform(0.1, 0.6, n))
+    angle = rng.uniform(0, 2 * np.pi, n)
+    targets = np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=1)
+    first = {}
+    for cycles in (200, 0):
+        backend = FastBackend(aesop_hw, pivots, fit, np.random.default_rng(3))
+        metro = metrology_for(aesop_hw, pivots, np.random.default_rng(4))
+        settings = GolfSettings(max_iterations=2, calibration_cycles=cycles)
+        r = run_golf(backend, targets, nominal, settings, np.random.default_rng(6), metrology=metro)
+        assert metro.exposures == len(r.measured_xy_mm) == 3  # the calibration's are not counted
+        assert r.iteration_end_s[0] > 2 * metro.seconds_per_step == 10.0
+        first[cycles] = np.median([f[0] for f in r.move_error_fraction if f])
+    assert first[200] < 0.7 * first[0]  # 0.15 against 0.26 here

@@ -159,6 +159,11 @@ class InstrumentMetrology:
     def seconds_per_step(self) -> float:
         return self.params.seconds(self.fibres)
 
+    def reset_clock(self) -> None:
+        """A field begins: its exposures and time count from zero (a calibration before it
+        took the instrument's time, not the field's)."""
+        self.exposures, self.elapsed_s = 0, 0.0
+
     @property
     def noise_um(self) -> float:
         """Centroid rms per axis of the median fibre: what the controller assumes."""
@@ -222,6 +227,10 @@ class Metrology:
     def elapsed_s(self) -> float:
         """Instrument time spent measuring so far."""
         return self.exposures * self.seconds_per_step
+
+    def reset_clock(self) -> None:
+        """A field begins: its exposures and time count from zero."""
+        self.exposures = 0
 
     def set_fibres(self, n: int) -> None:
         """How many fibres a step measures (no effect on this model's time)."""

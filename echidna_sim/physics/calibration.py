@@ -29,7 +29,8 @@ import numpy as np
 
 from echidna_sim.physics.nonideal import nominal_axis_angles
 
-__all__ = ["StepCalibration", "capped_counts", "direction_pairs", "design_step_matrix"]
+__all__ = ["StepCalibration", "capped_counts", "direction_pairs", "design_step_matrix",
+           "measured_steps"]  # fmt: skip
 
 
 def design_step_matrix(step_um: float, axes: int, n: int) -> np.ndarray:
@@ -54,7 +55,9 @@ def direction_pairs(axes: int) -> np.ndarray:
 
 
 class StepCalibration:
-    """Per-spine RLS estimate of the step matrix; arrays over N spines."""
+    """Per-spine RLS estimate of the step matrix; arrays over N spines.  ``nominal`` stays the
+    design's steps (the plan of a dead drive, the fallback when the estimate no longer spans a
+    request); the estimate ``S`` starts from ``start_um``, else from them."""
 
     def __init__(
         self,
@@ -64,9 +67,10 @@ class StepCalibration:
         forgetting: float = 0.98,
         variation: float = 0.0,
         correlation_mm: float = 1.0,
+        start_um: np.ndarray | None = None,  # [N, 2, D] the first estimate (None: the design's)
     ):
-        self.S = np.array(nominal_um, float)
-        self.nominal = self.S.copy()
+        self.nominal = np.array(nominal_um, float)
+        self.S = self.nominal.copy() if start_um is None else np.array(start_um, float)
         n, _, nd = self.S.shape
         step = np.linalg.norm(self.nominal, axis=1).mean()
         sigma_d = max(noise_um, 1e-3) * np.sqrt(2.0)  # a displacement is two measurements
@@ -162,3 +166,28 @@ def capped_counts(
     out = counts.copy()
     out[over] = np.floor(counts[over] * (cap[over] / total[over])[:, None]).astype(counts.dtype)
     return out
+
+
+def measured_steps(backend, metrology, start_um: np.ndarray, drive: np.ndarray, cycles: int,
+                   settle_s: float) -> np.ndarray:  # fmt: skip
+    """[N, 2, D] every drive direction's step (um per cycle) as ``metrology`` measures it.
+
+    The commissioning sequence of an instrument's step calibration: from where they rest, the
+    spines ``drive`` [N] run ``cycles`` cycles in direction 0, rest ``settle_s``, are
+    measured; then as many cycles in direction 1 (the same axis's -, back near where they
+    began), and so through every direction.  Each step is the measured displacement over the
+    cycles.  A direction some spine was not measured on (a dropout) keeps ``start_um``'s.
+    """
+    steps = np.array(start_um, float)
+    n, _, n_dir = steps.shape
+    last = metrology.measure(backend.tips_rel_mm())
+    for j in range(n_dir):
+        counts = np.zeros((n, 2), int)
+        counts[drive, 0] = cycles
+        backend.move(np.full((n, 2), j), counts, record_every=max(cycles, 1))
+        backend.rest(settle_s)
+        now = metrology.measure(backend.tips_rel_mm())
+        ok = drive & np.isfinite(now).all(axis=1) & np.isfinite(last).all(axis=1)
+        steps[ok, :, j] = (now[ok] - last[ok]) * 1e3 / cycles
+        last = now
+    return steps

@@ -12,9 +12,10 @@ envelopes (``allocator/envelopes.py``) assume.
 Every iteration all spines that still need it move at once, then the metrology measures every
 tip (Gaussian noise per axis, random dropouts: a spine not seen is not moved that iteration),
 and the step calibration learns from what it saw (on rough hardware where the spine is: a
-Kalman filter over the patrol area, ``calibration.StepCalibration``).  A spine stops when its
-measured error is within the tolerance less a noise margin (``stop_um``), or at the iteration
-limit.
+Kalman filter over the patrol area, ``calibration.StepCalibration``, which there starts from
+the steps an instrument measured before the night, drifted since: ``measured_steps``).  A
+spine stops when its measured error is within the tolerance less a noise margin (``stop_um``),
+or at the iteration limit.
 
 Faults are detected from the metrology, as an instrument would:
 
@@ -41,10 +42,11 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from tqdm import tqdm
 
 from allocator.params import check_fields, param
 from echidna_sim.hardware.metrology import Metrology
-from echidna_sim.physics.calibration import StepCalibration, capped_counts
+from echidna_sim.physics.calibration import StepCalibration, capped_counts, measured_steps
 
 __all__ = ["GolfSettings", "GolfResult", "run_golf", "Metrology"]
 
@@ -95,6 +97,11 @@ class GolfSettings:
                                   lt=1)  # fmt: skip
     step_correlation_mm: float = param(2.0, "on rough hardware, the tip travel over which a "
                                        "step changes by that much", unit="mm", gt=0)  # fmt: skip
+    calibration_cycles: int = param(200, "on rough hardware, each direction's burst in the "
+                                    "step calibration before the field (0: the design's "
+                                    "steps)", ge=0)  # fmt: skip
+    calibration_age_h: float = param(12.0, "on rough hardware, the gains' drift time from that "
+                                     "calibration to the field", unit="h", ge=0)  # fmt: skip
 
     def __post_init__(self):
         check_fields(self)
@@ -175,7 +182,13 @@ def run_golf(
     rough = getattr(backend, "rough", None) is not None  # ideal: the controller of before
     # rough steps differ over the patrol area: learn them where the spine is (Kalman)
     local = rough and settings.step_variation > 0  # else one average step (RLS)
-    cal = StepCalibration(nominal_steps_um, noise_um, **({
+    start = nominal_steps_um  # rough: the steps as calibrated before the field, then drifted
+    if rough and settings.calibration_cycles > 0:
+        start = measured_steps(backend, metro, nominal_steps_um, drive,
+                               settings.calibration_cycles, settings.settle_ms * 1e-3)  # fmt: skip
+        metro.reset_clock()
+        backend.wait(settings.calibration_age_h * 3600.0)
+    cal = StepCalibration(nominal_steps_um, noise_um, start_um=start, **({
         "forgetting": 1.0, "variation": settings.step_variation,
         "correlation_mm": settings.step_correlation_mm} if local else {}))  # fmt: skip
     design = StepCalibration(nominal_steps_um, noise_um)  # never learns: the design's plan
@@ -210,9 +223,7 @@ def run_golf(
         samples_xyz.append(rec.tip_xyz_mm[k:])
 
     requested, cycles_hist, iter_end = [], [], []
-    fractions = [[] for _ in range(n)]
-    lengths = [[] for _ in range(n)]
-    faults = [[] for _ in range(n)]
+    fractions, lengths, faults = ([[] for _ in range(n)] for _ in range(3))
     stopped = ~drive.copy()  # spines no longer driven (done, faulted, or never)
     converged = np.zeros(n, bool)
     iterations = np.zeros(n, int)
@@ -229,11 +240,7 @@ def run_golf(
     reach = np.linalg.norm(np.nan_to_num(targets_mm - true[0]), axis=1)
     approach = np.nan_to_num(targets_mm - true[0]) / np.maximum(reach, 1e-12)[:, None]
     overshoot = np.full(n, -np.inf)  # furthest travel beyond the target along home -> target
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=settings.max_iterations, desc="positioning", unit="iter")
+    bar = tqdm(total=settings.max_iterations, desc="positioning", unit="iter", disable=not progress)
     for _ in range(settings.max_iterations):
         err = np.linalg.norm(targets_mm - last, axis=1)
         newly = drive & ~stopped & (err <= tol_mm)
@@ -302,9 +309,8 @@ def run_golf(
         expected = np.einsum("kij,kj->ki", cal.nominal[idx], full)
         cal.update(idx, full, moved_meas)
         rows = np.arange(len(idx))
-        basis = np.stack(
-            [cal.nominal[idx, :, dirs[idx, 0]], cal.nominal[idx, :, dirs[idx, 1]]], axis=2
-        )
+        basis = np.stack([cal.nominal[idx, :, dirs[idx, 0]], cal.nominal[idx, :, dirs[idx, 1]]],
+                         axis=2)  # fmt: skip
         alpha = np.linalg.solve(basis, moved_meas[:, :, None])[:, :, 0]
         # evidence on a direction only from moves where it carried at least EVIDENCE_SHARE of
         # the cycles: the cross-talk of a non-orthogonal other axis then stays a few percent
@@ -329,10 +335,8 @@ def run_golf(
                 converged[i] = True
             else:
                 faults[i].append("no_progress")
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
+        bar.update(1)
+    bar.close()
     err = np.linalg.norm(targets_mm - last, axis=1)
     newly = drive & ~stopped & (err <= tol_mm)
     converged |= newly
