@@ -110,7 +110,9 @@ class RealismParams:
     friction_cycle_sigma: float = _frac(0.10, "fractional rms of friction from cycle to cycle")
     amplitude_jitter_sigma: float = _frac(0.02, "fractional rms of the piezo amplitude per cycle")
     axis_gain_sigma: float = _frac(0.10, "log-normal spread of each axis's gain (the tail)")
-    gain_drift_per_sqrt_hour: float = _frac(0.03, "random walk of each direction's log gain")
+    gain_drift_per_sqrt_hour: float = _frac(0.012, "random walk of each direction's log piezo "
+                                            "gain (the step's drift is larger near the "
+                                            "threshold)")  # fmt: skip
     balance_sigma_mm: float = param(0.5, "spread of the centre of mass height between spines",
                                     unit="mm", ge=0)  # fmt: skip
     balance_offset_mm: float = param(0.0, "mean rise of the spines' centre of mass as built over "

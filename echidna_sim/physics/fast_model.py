@@ -103,9 +103,13 @@ def _is_fit(fit) -> bool:
 
 
 def _without_zenith(d: dict) -> dict:
-    """What a fit depends on: the preset less its zenith distance and its metrology (a fit of
-    before realism levels has none: it is the ``ideal`` level's)."""
+    """What a fit depends on: the preset less its zenith distance, its metrology (a fit of
+    before realism levels has none: it is the ``ideal`` level's) and its gains' drift in time
+    (the fit's bursts take no instrument time; the backend drifts at the preset's rate)."""
     out = {k: v for k, v in d.items() if k != "metrology"}
+    if "realism" in out:
+        out["realism"] = {k: v for k, v in out["realism"].items()
+                          if k != "gain_drift_per_sqrt_hour"}  # fmt: skip
     out["nonideal"] = {k: v for k, v in d["nonideal"].items() if k != "zenith_deg"}
     if out.get("realism", {}).get("level", "ideal") == "ideal":
         out.pop("realism", None)  # every ideal level is the same physics

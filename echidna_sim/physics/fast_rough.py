@@ -21,8 +21,14 @@ with the design's spreads, balance and seat):
 The backend draws whole spines from the fitted ones (a bootstrap, so stalls and the
 correlation of a spine's directions stay as MuJoCo gave them), a friction map per spine in tip
 coordinates (the realism's map, its correlation length scaled by the lever ``L / r``), and each
-direction's step at the path's midpoint is ``|s_j| (1 + g . x) + b_j ln(1 + sigma F(x))``,
-never below zero; the gains drift in instrument time as in MuJoCo (``wait``).
+direction's step at the path's midpoint is
+``(|s_j| (1 + g . x) + b_j ln(1 + sigma F(x))) e^d_j - b_j d_j``, never below zero, where
+``d_j`` is the log drift of the piezo's gain in instrument time, a random walk as in MuJoCo
+(``wait``).  MuJoCo's drift scales the seat's amplitude ``A``; for a step linear above its
+threshold, ``k (A - c mu)``, that is the factor ``e^d`` and the threshold's share ``-b_j d``
+(``b_j = -k c mu``), so near the threshold the step drifts more than the gain: over a day
+15.5% (MuJoCo) and 15.6% (fast) for AESOP's spine, 7.7% and 8.3% for FMOS's (a factor on the
+step alone gave 10.6% and 2.9%).
 """
 
 from __future__ import annotations
@@ -188,10 +194,12 @@ class RoughSpines:
         n = len(mid_mm)
         gain = 1 + np.sum(mid_mm / patrol_mm * self.grad, axis=1)
         mu = np.log(np.maximum(1 + self.sigma * self.map.values(np.arange(n), mid_mm), 0.2))
-        new = length * gain[:, None] + self.slope_um * mu[:, None]
+        # the piezo's drift d scales the seat's amplitude A: above the threshold c mu the step
+        # k (A - c mu) grows by the factor e^d and by the threshold's share, -b d
+        d = self.log_gain_drift
+        new = (length * gain[:, None] + self.slope_um * mu[:, None]) * np.exp(d) - self.slope_um * d
         with np.errstate(divide="ignore", invalid="ignore"):
-            f = np.where(length > 0, np.maximum(new, 0.0) / length, 0.0)
-        return f * np.exp(self.log_gain_drift)
+            return np.where(length > 0, np.maximum(new, 0.0) / length, 0.0)
 
     def wait(self, duration_s: float) -> None:
         if self.drift_sigma > 0 and duration_s > 0:
