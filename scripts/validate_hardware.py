@@ -2,8 +2,8 @@
 table "Hardware, and the simulator before and after realism levels".
 
     python scripts/validate_hardware.py [--seeds 1 2 3 4 5 6 7 8] [--levels ideal hardware]
-        [--designs fmos 4most-aesop despec-mohawk] [--field-cap-factor F] [--json-out FILE]
-        [--golf KEY=VALUE ...] [--exposure-s S]
+        [--designs fmos 4most-aesop despec-mohawk desi-echidna] [--field-cap-factor F]
+        [--json-out FILE] [--golf KEY=VALUE ...] [--exposure-s S]
 
 ``--golf`` (golf's settings, e.g. ``golf_moves=2 error_fraction=0.15 calibration_cycles=0``)
 and ``--exposure-s`` (the designs' metrology step) are for sensitivity studies; the defaults
@@ -23,7 +23,7 @@ instrument (its failure population), allocation (Poisson targets) and metrology:
   static distortion, the positioning error without the exposure's noise), the time and the
   final rms;
 * DESpec Mohawk, 10 um, as AESOP (its design stays at ``ideal``; ``--levels hardware`` shows
-  why);
+  why); DESI Echidna, 10 um, as AESOP on fields of the demo's size;
 
 and on MuJoCo, one spine per design: the 10-cycle burst's repeatability at full drive and
 near the threshold (and at full drive over 12 drawn spines), the step against the drive
@@ -54,6 +54,7 @@ FIELDS = {  # design: (field deg, tolerance um, iterations, zenith distances)
     "fmos": (0.5, 12.0, 7, (0.0, 60.0)),
     "4most-aesop": (0.6, 10.0, 12, (0.0, 60.0)),
     "despec-mohawk": (0.5, 10.0, 12, (0.0,)),
+    "desi-echidna": (0.4, 10.0, 12, (0.0,)),  # the demo's design and field size
 }
 
 
