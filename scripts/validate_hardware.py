@@ -28,8 +28,8 @@ instrument (its failure population), allocation (Poisson targets) and metrology:
 and on MuJoCo, one spine per design: the 10-cycle burst's repeatability at full drive and
 near the threshold (and at full drive over 12 drawn spines), the step against the drive
 amplitude (the threshold), the two axes' step ratio and the direction asymmetry over the fit's
-spines, and the fits' spread of steps; per field the share of driven spines golf gave up on, by
-fault.
+spines, the fits' spread of steps, and the steps' drift over a day (MuJoCo and the fast
+model); per field the share of driven spines golf gave up on, by fault.
 """
 
 from __future__ import annotations
@@ -157,7 +157,40 @@ def drive_figures(design: str, level: str) -> dict:
         asym = np.abs(s[:, 0::2] - s[:, 1::2]) / (0.5 * (s[:, 0::2] + s[:, 1::2]))
         out |= {"axis_ratio_p5_p50_p95": np.percentile(ratio, [5, 50, 95]).round(3).tolist(),
                 "direction_asymmetry_median_pct": 100 * float(np.median(asym))}  # fmt: skip
+        out["step_drift_per_day_pct_mujoco_fast"] = [round(100 * step_drift(preset, b), 1)
+                                                     for b in ("mujoco", "fast")]  # fmt: skip
     return out
+
+
+def step_drift(preset, backend: str, hours: float = 24.0) -> float:
+    """The std of the log change of each direction's step over ``hours`` of drift: 24 MuJoCo
+    spines or 400 fast ones, each step measured by a 200-cycle burst without metrology noise."""
+    from echidna_sim.hardware.metrology import Metrology
+    from echidna_sim.physics.calibration import measured_steps
+    from echidna_sim.physics.fast_model import FastBackend, nominal_from_fit
+    from echidna_sim.physics.field import FieldSim
+    from echidna_sim.physics.nonideal import sample_spine_params
+    from echidna_sim.physics.stepsize import weak_gain
+
+    fit = load_fast_model(preset, 0.0)
+    n = 24 if backend == "mujoco" else 400
+    pivots = np.stack([np.arange(n) * 30.0, np.zeros(n)], axis=1)
+    if backend == "mujoco":
+        params = sample_spine_params(
+            preset, n, np.random.default_rng(1), weak_gain=weak_gain(preset)
+        )
+        sim = FieldSim(preset, pivots, params)
+    else:
+        sim = FastBackend(preset, pivots, fit, np.random.default_rng(2))
+    exact, nominal = Metrology(0.0, 0.0, np.random.default_rng(0)), nominal_from_fit(preset, fit, n)
+    sizes = []
+    for k in range(2):
+        if k:
+            sim.wait(hours * 3600.0)
+        steps = measured_steps(sim, exact, nominal, np.ones(n, bool), 200, 0.02)
+        sizes.append(np.linalg.norm(steps, axis=1))
+    ok = (sizes[0] > 1.0) & (sizes[1] > 1.0)
+    return float(np.std(np.log(sizes[1][ok] / sizes[0][ok])))
 
 
 def main() -> None:
