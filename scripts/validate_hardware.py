@@ -48,7 +48,12 @@ from echidna_sim.hardware.failures import on_hardware
 from echidna_sim.physics.fast_model import load_fast_model
 from echidna_sim.physics.golf import GolfSettings
 from echidna_sim.physics.position import PositionConfig, run_position
-from echidna_sim.physics.stepsize import burst_scatter, drive_response, threshold_fraction
+from echidna_sim.physics.stepsize import (
+    burst_scatter,
+    drive_response,
+    step_drift,
+    threshold_fraction,
+)
 
 FIELDS = {  # design: (field deg, tolerance um, iterations, zenith distances)
     "fmos": (0.5, 12.0, 7, (0.0, 60.0)),
@@ -96,10 +101,8 @@ def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None,
     # when each spine's last move was measured (a converged spine stopped there)
     used = r.iterations_used
     k60 = int(np.sum(r.iteration_end_s <= 60.0))  # iterations measured by 60 s
-    at60 = r.true_xy_mm[k60]
-    frame = at60 - targets  # in the metrology's frame: the true error plus its distortion
-    if pos.metrology is not None:
-        frame = frame + 1e-3 * pos.metrology.distortion_um_at(at60)
+    at60 = r.true_xy_mm[k60]  # in the metrology's frame: the true position plus its distortion
+    frame = (at60 if pos.metrology is None else pos.metrology.frame_xy_mm(at60)) - targets
     moved_end = np.where(used > 0, r.iteration_end_s[np.maximum(used - 1, 0)], 0.0)
     return {
         "spines": n_all,
@@ -157,40 +160,10 @@ def drive_figures(design: str, level: str) -> dict:
         asym = np.abs(s[:, 0::2] - s[:, 1::2]) / (0.5 * (s[:, 0::2] + s[:, 1::2]))
         out |= {"axis_ratio_p5_p50_p95": np.percentile(ratio, [5, 50, 95]).round(3).tolist(),
                 "direction_asymmetry_median_pct": 100 * float(np.median(asym))}  # fmt: skip
-        out["step_drift_per_day_pct_mujoco_fast"] = [round(100 * step_drift(preset, b), 1)
-                                                     for b in ("mujoco", "fast")]  # fmt: skip
+        out["step_drift_per_day_pct_mujoco_fast"] = [
+            round(100 * step_drift(preset, backend, n), 1)
+            for backend, n in (("mujoco", 24), ("fast", 400))]  # fmt: skip
     return out
-
-
-def step_drift(preset, backend: str, hours: float = 24.0) -> float:
-    """The std of the log change of each direction's step over ``hours`` of drift: 24 MuJoCo
-    spines or 400 fast ones, each step measured by a 200-cycle burst without metrology noise."""
-    from echidna_sim.hardware.metrology import Metrology
-    from echidna_sim.physics.calibration import measured_steps
-    from echidna_sim.physics.fast_model import FastBackend, nominal_from_fit
-    from echidna_sim.physics.field import FieldSim
-    from echidna_sim.physics.nonideal import sample_spine_params
-    from echidna_sim.physics.stepsize import weak_gain
-
-    fit = load_fast_model(preset, 0.0)
-    n = 24 if backend == "mujoco" else 400
-    pivots = np.stack([np.arange(n) * 30.0, np.zeros(n)], axis=1)
-    if backend == "mujoco":
-        params = sample_spine_params(
-            preset, n, np.random.default_rng(1), weak_gain=weak_gain(preset)
-        )
-        sim = FieldSim(preset, pivots, params)
-    else:
-        sim = FastBackend(preset, pivots, fit, np.random.default_rng(2))
-    exact, nominal = Metrology(0.0, 0.0, np.random.default_rng(0)), nominal_from_fit(preset, fit, n)
-    sizes = []
-    for k in range(2):
-        if k:
-            sim.wait(hours * 3600.0)
-        steps = measured_steps(sim, exact, nominal, np.ones(n, bool), 200, 0.02)
-        sizes.append(np.linalg.norm(steps, axis=1))
-    ok = (sizes[0] > 1.0) & (sizes[1] > 1.0)
-    return float(np.std(np.log(sizes[1][ok] / sizes[0][ok])))
 
 
 def main() -> None:

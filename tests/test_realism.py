@@ -392,28 +392,9 @@ def test_the_fast_model_drifts_as_mujoco(aesop_hw):
     more than the gain (AESOP's about 2.5 times). The fast model's steps drift as MuJoCo's over
     a day (std of the log change of each direction's step; 15.5% and 15.6% on 24 and 400
     spines; a factor on the step alone gave 10.6%)."""
-    from echidna_sim.hardware.metrology import Metrology
-    from echidna_sim.physics.calibration import measured_steps
-    from echidna_sim.physics.fast_model import FastBackend, load_fast_model, nominal_from_fit
+    from echidna_sim.physics.stepsize import step_drift
 
-    fit = load_fast_model(aesop_hw, 0.0)
-
-    def drift(backend, n):
-        exact = Metrology(0.0, 0.0, np.random.default_rng(0))
-        nominal, drive = nominal_from_fit(aesop_hw, fit, n), np.ones(n, bool)
-        before = np.linalg.norm(measured_steps(backend, exact, nominal, drive, 200, 0.02), axis=1)
-        backend.wait(24 * 3600.0)
-        after = np.linalg.norm(measured_steps(backend, exact, nominal, drive, 200, 0.02), axis=1)
-        ok = (before > 1.0) & (after > 1.0)
-        return np.std(np.log(after[ok] / before[ok]))
-
-    n = 12
-    params = sample_spine_params(
-        aesop_hw, n, np.random.default_rng(1), weak_gain=weak_gain(aesop_hw)
-    )
-    mujoco = drift(FieldSim(aesop_hw, np.stack([np.arange(n) * 30.0, np.zeros(n)], 1), params), n)
-    pivots = np.stack([np.arange(400) * 30.0, np.zeros(400)], 1)
-    fast = drift(FastBackend(aesop_hw, pivots, fit, np.random.default_rng(2)), 400)
+    mujoco, fast = step_drift(aesop_hw, "mujoco", 12), step_drift(aesop_hw, "fast", 400)
     gain = aesop_hw.realism.gain_drift_per_sqrt_hour * np.sqrt(24.0)
     assert mujoco > 1.8 * gain and fast > 1.8 * gain  # the threshold amplifies the gain's drift
     assert 0.75 < fast / mujoco < 1.33

@@ -186,6 +186,13 @@ class InstrumentMetrology:
         """The static distortion (um) [N, 2] at the tips ``true_xy_mm`` (offsets from home)."""
         return self.params.distortion_um * self._field(self.distortion, self._absolute(true_xy_mm))
 
+    def frame_xy_mm(self, true_xy_mm: np.ndarray) -> np.ndarray:
+        """Where the camera's calibration puts the tips ``true_xy_mm`` (offsets from home, mm):
+        the true position plus the static distortion, without an exposure's noise (what golf
+        converges in)."""
+        true = np.asarray(true_xy_mm, float).reshape(-1, 2)
+        return true + 1e-3 * self.distortion_um_at(true)
+
     def measure(self, true_xy_mm: np.ndarray) -> np.ndarray:
         """One exposure: measured offsets from home [N, 2] (mm), NaN rows for dropouts."""
         p = self.params

@@ -57,10 +57,9 @@ class PatchRun:
         metrology).  Patches of different sizes see different samples of the distortion, so
         move models are compared on this, not on ``final_error_um``."""
         end = self.result.true_xy_mm[-1]
-        err = end - self.targets_mm
         if self.metrology is not None:
-            err = err + 1e-3 * self.metrology.distortion_um_at(end)
-        return np.hypot(*err.T) * 1e3
+            end = self.metrology.frame_xy_mm(end)
+        return np.hypot(*(end - self.targets_mm).T) * 1e3
 
     def move_fractions(self) -> np.ndarray:
         return np.array([f for fs in self.result.move_error_fraction for f in fs])
