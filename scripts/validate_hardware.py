@@ -47,13 +47,9 @@ from echidna_sim.design import load_spine_preset
 from echidna_sim.hardware.failures import on_hardware
 from echidna_sim.physics.fast_model import load_fast_model
 from echidna_sim.physics.golf import GolfSettings
+from echidna_sim.physics.patch import step_drift
 from echidna_sim.physics.position import PositionConfig, run_position
-from echidna_sim.physics.stepsize import (
-    burst_scatter,
-    drive_response,
-    step_drift,
-    threshold_fraction,
-)
+from echidna_sim.physics.stepsize import burst_scatter, drive_response, threshold_fraction
 
 FIELDS = {  # design: (field deg, tolerance um, iterations, zenith distances)
     "fmos": (0.5, 12.0, 7, (0.0, 60.0)),

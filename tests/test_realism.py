@@ -392,7 +392,7 @@ def test_the_fast_model_drifts_as_mujoco(aesop_hw):
     more than the gain (AESOP's about 2.5 times). The fast model's steps drift as MuJoCo's over
     a day (std of the log change of each direction's step; 15.5% and 15.6% on 24 and 400
     spines; a factor on the step alone gave 10.6%)."""
-    from echidna_sim.physics.stepsize import step_drift
+    from echidna_sim.physics.patch import step_drift
 
     mujoco, fast = step_drift(aesop_hw, "mujoco", 12), step_drift(aesop_hw, "fast", 400)
     gain = aesop_hw.realism.gain_drift_per_sqrt_hour * np.sqrt(24.0)

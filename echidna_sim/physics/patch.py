@@ -1,5 +1,6 @@
 """A compact patch of spines with a target for every one: the set-up of the positioning
-validations (19-spine golf, golf versus naive, fast model versus MuJoCo) and the benchmark.
+validations (19-spine golf, golf versus naive, fast model versus MuJoCo) and the benchmark;
+and ``step_drift``, the steps' drift in time on spines of either backend.
 
 Targets are uniform over the patrol disc, from one seeded generator; non-idealities are the
 preset's.  This bypasses the allocator on purpose: an allocation leaves some spines parked, and a
@@ -12,12 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from echidna_sim.hardware.metrology import metrology_for
+from echidna_sim.hardware.metrology import Metrology, metrology_for
+from echidna_sim.physics.calibration import measured_steps
 from echidna_sim.physics.golf import GolfResult, GolfSettings, run_golf
 from echidna_sim.physics.nonideal import sample_spine_params
 from echidna_sim.physics.spine_model import SpinePreset
 
-__all__ = ["hex_patch_mm", "patch_targets_mm", "PatchRun", "run_patch"]
+__all__ = ["hex_patch_mm", "patch_targets_mm", "PatchRun", "run_patch", "step_drift"]
 
 
 def hex_patch_mm(pitch_mm: float, n: int) -> np.ndarray:
@@ -100,3 +102,32 @@ def run_patch(
     metrology = metrology_for(preset, pivots, rng_metro)
     result = run_golf(sim, targets, nominal, settings, rng_metro, metrology=metrology)
     return PatchRun(pivots, targets, result, sim, metrology)
+
+
+def step_drift(preset: SpinePreset, backend: str, n: int, hours: float = 24.0) -> float:
+    """How much the steps drift in ``hours``: the std of the log change of each direction's
+    step, each measured by a 200-cycle burst without metrology noise
+    (``calibration.measured_steps``), on ``n`` spines of ``backend`` ("mujoco": drawn with
+    the preset's spreads, seed 1; "fast": the preset's fitted fast model, seed 2)."""
+    from echidna_sim.physics.fast_model import FastBackend, load_fast_model, nominal_from_fit
+    from echidna_sim.physics.field import FieldSim
+    from echidna_sim.physics.stepsize import weak_gain
+
+    fit = load_fast_model(preset, 0.0)
+    pivots = np.stack([np.arange(n) * 30.0, np.zeros(n)], axis=1)
+    if backend == "mujoco":
+        params = sample_spine_params(
+            preset, n, np.random.default_rng(1), weak_gain=weak_gain(preset)
+        )
+        sim = FieldSim(preset, pivots, params)
+    else:
+        sim = FastBackend(preset, pivots, fit, np.random.default_rng(2))
+    exact, nominal = Metrology(0.0, 0.0, np.random.default_rng(0)), nominal_from_fit(preset, fit, n)
+    sizes = []
+    for k in range(2):
+        if k:
+            sim.wait(hours * 3600.0)
+        steps = measured_steps(sim, exact, nominal, np.ones(n, bool), 200, 0.02)
+        sizes.append(np.linalg.norm(steps, axis=1))
+    ok = (sizes[0] > 1.0) & (sizes[1] > 1.0)
+    return float(np.std(np.log(sizes[1][ok] / sizes[0][ok])))

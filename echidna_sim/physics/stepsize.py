@@ -31,7 +31,6 @@ __all__ = [
     "commissioned_drive_scale",
     "weak_gain",
     "burst_scatter",
-    "step_drift",
 ]
 
 
@@ -329,33 +328,3 @@ def burst_scatter(preset: SpinePreset, fraction: float, bursts: int = 8, seed: i
         sim.rest(rest_s)
         lengths.append(np.hypot(*(sim.tips_rel_mm()[0] - start)) * 1e3)
     return float(np.std(lengths, ddof=1) / np.mean(lengths))
-
-
-def step_drift(preset: SpinePreset, backend: str, n: int, hours: float = 24.0) -> float:
-    """How much the steps drift in ``hours``: the std of the log change of each direction's
-    step, each measured by a 200-cycle burst without metrology noise
-    (``calibration.measured_steps``), on ``n`` spines of ``backend`` ("mujoco": drawn with
-    the preset's spreads, seed 1; "fast": the preset's fitted fast model, seed 2)."""
-    from echidna_sim.hardware.metrology import Metrology
-    from echidna_sim.physics.calibration import measured_steps
-    from echidna_sim.physics.fast_model import FastBackend, load_fast_model, nominal_from_fit
-    from echidna_sim.physics.nonideal import sample_spine_params
-
-    fit = load_fast_model(preset, 0.0)
-    pivots = np.stack([np.arange(n) * 30.0, np.zeros(n)], axis=1)
-    if backend == "mujoco":
-        params = sample_spine_params(
-            preset, n, np.random.default_rng(1), weak_gain=weak_gain(preset)
-        )
-        sim = FieldSim(preset, pivots, params)
-    else:
-        sim = FastBackend(preset, pivots, fit, np.random.default_rng(2))
-    exact, nominal = Metrology(0.0, 0.0, np.random.default_rng(0)), nominal_from_fit(preset, fit, n)
-    sizes = []
-    for k in range(2):
-        if k:
-            sim.wait(hours * 3600.0)
-        steps = measured_steps(sim, exact, nominal, np.ones(n, bool), 200, 0.02)
-        sizes.append(np.linalg.norm(steps, axis=1))
-    ok = (sizes[0] > 1.0) & (sizes[1] > 1.0)
-    return float(np.std(np.log(sizes[1][ok] / sizes[0][ok])))
