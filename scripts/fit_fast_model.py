@@ -22,7 +22,7 @@ import numpy as np
 
 from echidna_sim.design import load_spine_preset
 from echidna_sim.hardware.realism import LEVELS
-from echidna_sim.physics.fast_model import FORMAT, fast_model_path, fit_from_mujoco
+from echidna_sim.physics.fast_model import FORMAT, fast_model_path, fit_from_mujoco, same_fit
 
 
 def main() -> None:
@@ -56,12 +56,9 @@ def main() -> None:
     )
     path = fast_model_path(preset.name)
     data = json.loads(path.read_text()) if path.is_file() else {"format": FORMAT, "fits": []}
-    same = (fit["zenith_deg"], json.dumps(fit["preset"], sort_keys=True))
-    data["fits"] = [
-        f
-        for f in data["fits"]
-        if (f["zenith_deg"], json.dumps(f["preset"], sort_keys=True)) != same
-    ] + [fit]
+    # the new fit replaces any the loader would take for it (a preset differing only in what
+    # a fit does not depend on, such as the drift's rate, is the same physics)
+    data["fits"] = [f for f in data["fits"] if not same_fit(f, fit)] + [fit]
     data["fits"].sort(
         key=lambda f: (
             f["zenith_deg"],

@@ -47,7 +47,7 @@ from echidna_sim.design import load_spine_preset
 from echidna_sim.hardware.failures import on_hardware
 from echidna_sim.physics.fast_model import load_fast_model
 from echidna_sim.physics.golf import GolfSettings
-from echidna_sim.physics.patch import step_drift
+from echidna_sim.physics.patch import at_seconds, measured_within, step_drift
 from echidna_sim.physics.position import PositionConfig, run_position
 from echidna_sim.physics.stepsize import burst_scatter, drive_response, threshold_fraction
 
@@ -57,17 +57,6 @@ FIELDS = {  # design: (field deg, tolerance um, iterations, zenith distances)
     "despec-mohawk": (0.5, 10.0, 12, (0.0,)),
     "desi-echidna": (0.4, 10.0, 12, (0.0,)),  # the demo's design and field size
 }
-
-
-def measured_within(r, targets: np.ndarray, driven: np.ndarray, tol_um: float, k: int) -> float:
-    """Share of the driven spines whose last measurement up to iteration ``k`` is within
-    ``tol_um`` of the target."""
-    last = np.full((len(targets), 2), np.nan)
-    for m in r.measured_xy_mm[: k + 1]:
-        ok = np.isfinite(m).all(axis=1)
-        last[ok] = m[ok]
-    err = np.hypot(*(last - targets).T) * 1e3
-    return float(np.mean(np.nan_to_num(err[driven], nan=np.inf) <= tol_um))
 
 
 def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None,
@@ -94,12 +83,7 @@ def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None,
     conv = r.converged[driven]
     dead = int(np.sum(sel.role == "disabled"))
     kinds = [{f.split(":")[0] for f in fs} for fs, d in zip(r.faults, driven, strict=True) if d]
-    # when each spine's last move was measured (a converged spine stopped there)
-    used = r.iterations_used
-    k60 = int(np.sum(r.iteration_end_s <= 60.0))  # iterations measured by 60 s
-    at60 = r.true_xy_mm[k60]  # in the metrology's frame: the true position plus its distortion
-    frame = (at60 if pos.metrology is None else pos.metrology.frame_xy_mm(at60)) - targets
-    moved_end = np.where(used > 0, r.iteration_end_s[np.maximum(used - 1, 0)], 0.0)
+    at60 = at_seconds(r, targets, driven, tol, 60.0, pos.metrology)
     return {
         "spines": n_all,
         "allocated": int(driven.sum()),
@@ -114,9 +98,9 @@ def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None,
         "final_rms_all_um": float(np.sqrt(np.mean(err**2))),
         "within_tol_true_pct": 100 * float(np.mean(err <= tol)),
         "instrument_s": r.instrument_s,
-        "within_at_60s_pct": 100 * measured_within(r, targets, driven, tol, k60),
-        "frame_within_at_60s_pct": 100 * float(np.mean(np.hypot(*frame.T)[driven] * 1e3 <= tol)),
-        "converged_by_60s_pct": 100 * float(np.mean((r.converged & (moved_end <= 60.0))[driven])),
+        "within_at_60s_pct": at60["within"],
+        "frame_within_at_60s_pct": at60["frame"],
+        "converged_by_60s_pct": at60["converged"],
         "iterations_median": float(np.median(r.iterations_used[driven])),
         **{
             f"fault_{k}_pct": 100 * float(np.mean([k in f for f in kinds]))

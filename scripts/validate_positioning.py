@@ -1,6 +1,7 @@
 """Validation of golf positioning on MuJoCo: the figures of docs/validation.md.
 
     python scripts/validate_positioning.py [--seeds 202 203 204] [--json-out FILE]
+        [--realism LEVEL] [--cases golf naive golf2 axes3 zenith60 fmos]
 
 For a 19-spine AESOP-like patch with the preset's default non-idealities and random targets over
 the patrol disc: the share of spines within 10 um, iterations and instrument time to configure
@@ -26,7 +27,9 @@ from scipy.stats import ks_2samp
 from echidna_sim.design import load_spine_preset
 from echidna_sim.hardware.realism import LEVELS
 from echidna_sim.physics.golf import GolfSettings
-from echidna_sim.physics.patch import run_patch
+from echidna_sim.physics.patch import at_seconds, run_patch
+
+CASES = ("golf", "naive", "golf2", "axes3", "zenith60", "fmos")  # --cases, in order
 
 
 def summary(run, e: float, step_um: float) -> dict:
@@ -36,6 +39,7 @@ def summary(run, e: float, step_um: float) -> dict:
     first = np.array([f[0] for f in r.move_error_fraction if f])
     long = lengths >= 20 * step_um
     err = run.final_error_um
+    at60 = at_seconds(r, run.targets_mm, np.ones(len(err), bool), 10.0, 60.0, run.metrology)
     return {
         "within_10um_pct": 100 * float(np.mean(err <= 10.0)),
         "final_error_um_median": float(np.median(err)),
@@ -54,6 +58,7 @@ def summary(run, e: float, step_um: float) -> dict:
         "first_move_error_fraction_median": float(np.median(first)),
         "first_move_error_fraction_max": float(first.max()),
         "overshoot_over_10um_pct": 100 * float(np.mean(r.overshoot_um > 10.0)),
+        **{f"{k}_within_10um_at_60s_pct": v for k, v in at60.items()},
         "faults": sorted({f for fs in r.faults for f in fs}),
         "contact_events": len(r.events),
     }
@@ -82,7 +87,16 @@ def main(argv=None) -> int:
         help="realism level (default ideal: the figures of docs/validation.md's "
         "19-spine patch; scripts/validate_hardware.py has the hardware's)",
     )
+    ap.add_argument(
+        "--cases",
+        nargs="+",
+        choices=CASES,
+        default=list(CASES),
+        help="patches to run (default all; the fast model is compared on golf)",
+    )
     args = ap.parse_args(argv)
+    if "golf" not in args.cases:
+        ap.error("--cases must include golf (the fast model is compared on it)")
     aesop = load_spine_preset("aesop").replace("realism", level=args.realism)
     e = 0.25
     step = aesop.full_drive_um * aesop.geometry.lever_ratio  # as position.py's long moves
@@ -97,6 +111,8 @@ def main(argv=None) -> int:
             GolfSettings(),
         ),
     }
+    keep = [key in args.cases for key in CASES]
+    cases = {name: case for (name, case), k in zip(cases.items(), keep, strict=True) if k}
     results, runs = {}, {}
     for name, (preset, settings) in cases.items():
         rows = []
@@ -113,7 +129,10 @@ def main(argv=None) -> int:
             f" p90 {r['move_error_fraction_p90']:.3f}  above e {r['moves_above_e_pct']:.1f}% "
             f"(long moves {r['long_moves_above_e_pct']}%)  first moves median "
             f"{r['first_move_error_fraction_median']:.3f}  overshoot>10um "
-            f"{r['overshoot_over_10um_pct']:.1f}%  RTF {r['real_time_factor']:.3f}  faults "
+            f"{r['overshoot_over_10um_pct']:.1f}%  at 60 s within 10 um: in the frame "
+            f"{r['frame_within_10um_at_60s_pct']:.1f}%, converged "
+            f"{r['converged_within_10um_at_60s_pct']:.1f}%, as measured "
+            f"{r['within_within_10um_at_60s_pct']:.1f}%  RTF {r['real_time_factor']:.3f}  faults "
             f"{r['faults']}",
             flush=True,
         )
@@ -126,18 +145,38 @@ def main(argv=None) -> int:
         "first_move_error_fraction": np.array(
             [f[0] for r in mj for f in r.result.move_error_fraction]
         ),
+        "later_move_error_fraction": np.array(
+            [x for r in mj for f in r.result.move_error_fraction for x in f[1:]]
+        ),
     }
     fast_stats = {
         "move_error_fraction": fast.move_fractions(),
         "final_error_um": fast.frame_error_um,
         "first_move_error_fraction": np.array([f[0] for f in fast.result.move_error_fraction]),
+        "later_move_error_fraction": np.array(
+            [x for f in fast.result.move_error_fraction for x in f[1:]]
+        ),
     }
     ks = {}
     for key in pooled:
         test = ks_2samp(fast_stats[key], pooled[key])
-        ks[key] = {"statistic": float(test.statistic), "pvalue": float(test.pvalue)}
-        print(f"fast vs MuJoCo, {key}: KS D = {test.statistic:.3f}, p = {test.pvalue:.3f}")
+        medians = float(np.median(fast_stats[key])), float(np.median(pooled[key]))
+        ks[key] = {"statistic": float(test.statistic), "pvalue": float(test.pvalue),
+                   "median_fast_mujoco": medians}  # fmt: skip
+        print(f"fast vs MuJoCo, {key}: KS D = {test.statistic:.3f}, p = {test.pvalue:.3f} "
+              f"(medians {medians[0]:.3f} and {medians[1]:.3f})")  # fmt: skip
     results["fast_vs_mujoco_ks"] = ks
+    # AESOP's "10 um in under 60 s" on the same patch, pooled over the seeds' spines
+    mine = [at_seconds(r.result, r.targets_mm, np.ones(len(r.targets_mm), bool), 10.0, 60.0,
+                       r.metrology) for r in mj]  # fmt: skip
+    pooled_60 = {k: float(np.mean([m[k] for m in mine])) for k in mine[0]}
+    n_fast = len(fast.targets_mm)
+    fast_60 = at_seconds(fast.result, fast.targets_mm, np.ones(n_fast, bool), 10.0, 60.0,
+                         fast.metrology)  # fmt: skip
+    results["within_10um_at_60s_pct_fast_mujoco"] = {k: (fast_60[k], pooled_60[k])
+                                                      for k in fast_60}  # fmt: skip
+    both = ", ".join(f"{k} {fast_60[k]:.1f}% and {pooled_60[k]:.1f}%" for k in fast_60)
+    print(f"within 10 um at 60 s, fast and MuJoCo (mean over seeds): {both}")
     if args.json_out:
         with open(args.json_out, "w") as fh:
             json.dump(results, fh, indent=2)

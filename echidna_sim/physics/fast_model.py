@@ -45,6 +45,7 @@ __all__ = [
     "fast_model_path",
     "fit_from_mujoco",
     "nominal_from_fit",
+    "same_fit",
 ]
 
 FORMAT = "echidna-sim fast move model 1"
@@ -100,6 +101,14 @@ _ROUGH_KEYS = ("preset", "zenith_deg", "nominal_step_um", "step_vectors_um",
 def _is_fit(fit) -> bool:
     keys = _ROUGH_KEYS if isinstance(fit, dict) and fit.get("model") == "rough" else _FIT_KEYS
     return isinstance(fit, dict) and all(k in fit for k in keys)
+
+
+def same_fit(a: dict, b: dict) -> bool:
+    """Whether fits ``a`` and ``b`` are of the same physics: ``load_fast_model`` takes either
+    for the other (the same zenith distance and preset, less what a fit does not depend on)."""
+    return abs(a["zenith_deg"] - b["zenith_deg"]) < 1e-9 and _without_zenith(
+        a["preset"]
+    ) == _without_zenith(b["preset"])
 
 
 def _without_zenith(d: dict) -> dict:
@@ -228,12 +237,15 @@ class FastBackend:
     def _displacement(self, dirs, counts, start) -> np.ndarray:
         rows = np.arange(self.n)
         disp = np.zeros((self.n, 2))
+        # the rough steps of an interleaved move: each direction's own factor, and the pair's
+        effective = self.rough.mixing(dirs, counts) * counts if self.rough is not None else None
         for _ in range(2):  # gains at the path's midpoint, from the first estimate of the end
             mid = start + 0.5 * disp * 1e-3
-            if self.rough is not None:  # each direction's own factor
+            if effective is not None:
                 f = self.rough.factors(mid, self.patrol_mm)
-                disp = (f[rows, dirs[:, 0]] * counts[:, 0])[:, None] * self.S[rows, :, dirs[:, 0]]
-                disp += (f[rows, dirs[:, 1]] * counts[:, 1])[:, None] * self.S[rows, :, dirs[:, 1]]
+                d0, d1 = dirs[:, 0], dirs[:, 1]
+                disp = (f[rows, d0] * effective[:, 0])[:, None] * self.S[rows, :, d0]
+                disp += (f[rows, d1] * effective[:, 1])[:, None] * self.S[rows, :, d1]
                 continue
             factor = np.clip(1 + np.sum(mid / self.patrol_mm * self.grad, axis=1), 0.0, None)
             disp = factor[:, None] * (

@@ -16,13 +16,23 @@ with the design's spreads, balance and seat):
   the burst-to-burst scatter (so a burst of ``n`` cycles scatters by ``jitter sqrt(n)``);
 * ``position_gain_per_patrol`` [k, 2]: the gain gradients over the patrol area of the first
   ``n_gradient`` spines, as in the ideal fit but with the friction map off (the map has its
-  own term below; measured with it on, its patches would be counted twice).
+  own term below; measured with it on, its patches would be counted twice);
+* ``mixing_pairs`` [P, 2] and ``mixing_gain`` [M, P, 2, 3]: how a move that interleaves two
+  directions (golf's moves do) steps beyond the sum of their pure bursts.  Near the threshold
+  a cycle that follows cycles on the other axis steps further (at ``ideal``, no threshold, it
+  does not): in AESOP's fit a direction in the minority of its move steps 17% further in the
+  median (5-95%: 9-52%), strictly alternating cycles 9% (-2 to 52%), the majority 1% less
+  (-6 to +14%); the minority's gain is full once two cycles of the other axis come between.
+  Per spine, pair of ``_mirrored_pairs`` and member, the fractional gains (A, M, B):
+  alternating cycles (20 : 20), the member as the minority (15 : 45) and as the majority
+  (45 : 15), each resolved on the two pure steps at home (``docs/model.md``).
 
 The backend draws whole spines from the fitted ones (a bootstrap, so stalls and the
 correlation of a spine's directions stay as MuJoCo gave them), a friction map per spine in tip
 coordinates (the realism's map, its correlation length scaled by the lever ``L / r``), and each
 direction's step at the path's midpoint is
-``(|s_j| (1 + g . x) + b_j ln(1 + sigma F(x))) e^d_j - b_j d_j``, never below zero, where
+``(|s_j| (1 + g . x) + b_j ln(1 + sigma F(x))) e^d_j - b_j d_j``, never below zero, times
+the mixing factor ``1 + m`` of its move (``mixing``), where
 ``d_j`` is the log drift of the piezo's gain in instrument time, a random walk as in MuJoCo
 (``wait``).  MuJoCo's drift scales the seat's amplitude ``A``; for a step linear above its
 threshold, ``k (A - c mu)``, that is the factor ``e^d`` and the threshold's share ``-b_j d``
@@ -38,12 +48,14 @@ import time
 import numpy as np
 
 from echidna_sim.hardware.realism import GaussianField
+from echidna_sim.physics.calibration import direction_pairs
 
 __all__ = ["fit_rough", "RoughSpines"]
 
 FRICTION_STEP = 1.1  # the friction factor of the second measurement (the slope's)
 CHUNK = 50  # spines per MuJoCo field of the fit
 GRADIENT_CHUNK = 10  # spines per MuJoCo field of the gradients' open-loop moves
+MIX_COUNTS = ((20, 20), (15, 45), (45, 15))  # alternating, first minority, second minority
 
 
 def _call(job):
@@ -81,7 +93,45 @@ def _home_chunk(preset, params, pivots, zenith_deg, bursts, burst_cycles):
     rougher = dataclasses.replace(params, friction=params.friction * FRICTION_STEP)
     sim_mu = FieldSim(preset, pivots, rougher, zenith_deg=zenith_deg)
     home_mu, _ = _bursts(sim_mu, nd, bursts, burst_cycles)
-    return home, spread, home_mu, len(sim.events) + len(sim_mu.events)
+    mix = _mixing(sim, home, preset.drive.axes)
+    return home, spread, home_mu, mix, len(sim.events) + len(sim_mu.events)
+
+
+def _mirrored_pairs(axes: int) -> list[tuple[int, int]]:
+    """``direction_pairs`` ordered so that each pair is followed by its mirror (both
+    directions reversed), which brings the tip back near where the pair's move began."""
+    out: list[tuple[int, int]] = []
+    for j1, j2 in direction_pairs(axes):
+        for pair in ((int(j1), int(j2)), (int(j1) ^ 1, int(j2) ^ 1)):
+            if pair not in out:
+                out.append(pair)
+    return out
+
+
+def _mixing(sim, home: np.ndarray, axes: int) -> np.ndarray:
+    """[N, P, 2, 3] the mixing gains (A, M, B) of every pair of ``_mirrored_pairs`` and member:
+    each move of ``MIX_COUNTS`` resolved on the two pure steps at home ``home`` [N, 2, D]."""
+    pairs = _mirrored_pairs(axes)
+    n = sim.n
+    gains = np.zeros((n, len(pairs), 2, 3))
+    for p in range(0, len(pairs), 2):
+        for k, counts in enumerate(MIX_COUNTS):
+            for q in (p, p + 1):  # out, and back by the mirror
+                j1, j2 = pairs[q]
+                start = sim.tips_rel_mm()
+                sim.move(np.tile([j1, j2], (n, 1)), np.tile(counts, (n, 1)), record_every=64)
+                sim.rest(0.005)
+                moved = (sim.tips_rel_mm() - start) * 1e3
+                basis = np.stack([home[:, :, j1], home[:, :, j2]], axis=2)
+                ok = np.abs(np.linalg.det(basis)) > 1e-3  # a stalled direction: no gain
+                alpha = np.zeros((n, 2))
+                alpha[ok] = np.linalg.solve(basis[ok], moved[ok][:, :, None])[:, :, 0]
+                ratio = np.where(ok[:, None], alpha / np.asarray(counts) - 1.0, 0.0)
+                # alternating: A of both; (15, 45): M of the first, B of the second; and back
+                role = {0: (0, 0), 1: (1, 2), 2: (2, 1)}[k]
+                for member in (0, 1):
+                    gains[:, q, member, role[member]] = ratio[:, member]
+    return np.clip(gains, -0.9, 3.0)  # a stalled spine's ratio is meaningless
 
 
 def fit_rough(preset, params, pivots: np.ndarray, zenith_deg: float, n_gradient: int,
@@ -110,8 +160,8 @@ def fit_rough(preset, params, pivots: np.ndarray, zenith_deg: float, n_gradient:
         done = [_call(job) for job in jobs]
     grads = np.concatenate(done[: len(g_chunks)]) if g_chunks else np.zeros((0, 2))
     parts = done[len(g_chunks) :]
-    home, spread, home_mu = (np.concatenate([p[k] for p in parts]) for k in range(3))
-    events = sum(p[3] for p in parts)
+    home, spread, home_mu, mix = (np.concatenate([p[k] for p in parts]) for k in range(4))
+    events = sum(p[4] for p in parts)
     length = np.linalg.norm(home, axis=1)
     slope = (np.linalg.norm(home_mu, axis=1) - length) / np.log(FRICTION_STEP)
     return {
@@ -120,6 +170,8 @@ def fit_rough(preset, params, pivots: np.ndarray, zenith_deg: float, n_gradient:
         "friction_slope_um": slope.tolist(),
         "burst_jitter_um": float(np.sqrt(np.mean(spread**2) / burst_cycles)),
         "position_gain_per_patrol": grads.tolist(),
+        "mixing_pairs": [list(p) for p in _mirrored_pairs(preset.drive.axes)],
+        "mixing_gain": mix.tolist(),
         "contact_events": events,
         "fit_wall_s": time.perf_counter() - t0,
     }
@@ -186,6 +238,14 @@ class RoughSpines:
         self.drift_sigma = r.gain_drift_per_sqrt_hour
         self.log_gain_drift = np.zeros(self.S.shape[0::2])
         self.rng = rng
+        nd = self.S.shape[2]
+        self.pair_of = np.full((nd, nd), -1)  # [D, D] a pair's index in the fit (-1: none)
+        self.mix = np.zeros((n, 0, 2, 3))
+        if "mixing_gain" in fit:  # a rough fit of before has none: refit it
+            for p, (j1, j2) in enumerate(fit["mixing_pairs"]):
+                self.pair_of[j1, j2] = p
+            m = np.asarray(fit["mixing_gain"], float)
+            self.mix = m.mean(axis=0) + spread_scale * (m[pick] - m.mean(axis=0))
 
     def factors(self, mid_mm: np.ndarray, patrol_mm: float) -> np.ndarray:
         """Each direction's step length at tip offsets ``mid_mm`` [N, 2] over its length at
@@ -200,6 +260,40 @@ class RoughSpines:
         new = (length * gain[:, None] + self.slope_um * mu[:, None]) * np.exp(d) - self.slope_um * d
         with np.errstate(divide="ignore", invalid="ignore"):
             return np.where(length > 0, np.maximum(new, 0.0) / length, 0.0)
+
+    def mixing(self, dirs: np.ndarray, counts: np.ndarray) -> np.ndarray:
+        """[N, 2] each member's factor in moves of ``counts`` [N, 2] cycles interleaved in
+        directions ``dirs`` [N, 2]: ``1 + m``, with the fitted gains (A, M, B) of the pair
+        taken as they were measured and joined by the minority's share ``f`` of the cycles:
+        at ``f`` = 1/2 both are A; from 1/3 down the minority's is M, the majority's B (B in
+        proportion to its cycles that follow a minority one, all of them at ``f`` = 1/4), and
+        linear in ``f`` between 1/3 and 1/2."""
+        n = len(dirs)
+        out = np.ones((n, 2))
+        if self.mix.shape[1] == 0:
+            return out
+        p = self.pair_of[dirs[:, 0], dirs[:, 1]]
+        swap = p < 0  # the pair given the other way round
+        p = np.where(swap, self.pair_of[dirs[:, 1], dirs[:, 0]], p)
+        c = np.where(swap[:, None], counts[:, ::-1], counts).astype(float)
+        total = c.sum(axis=1)
+        mixed = (p >= 0) & (c.min(axis=1) > 0)
+        if not mixed.any():
+            return out
+        rows = np.nonzero(mixed)[0]
+        g = self.mix[rows, p[rows]]  # [k, 2, 3]
+        f = c[rows].min(axis=1) / total[rows]
+        w = np.clip(6 * f - 2, 0.0, 1.0)
+        share = np.minimum(1.0, 3 * f / (1 - f))
+        minor = np.argmin(c[rows], axis=1)  # equal counts: f = 1/2 and both are A
+        k = np.arange(len(rows))
+        gain = np.empty((len(rows), 2))
+        gain[k, minor] = g[k, minor, 1] + (g[k, minor, 0] - g[k, minor, 1]) * w
+        major = 1 - minor
+        gain[k, major] = g[k, major, 2] * share * (1 - w) + g[k, major, 0] * w
+        gain = np.where(swap[rows, None], gain[:, ::-1], gain)
+        out[rows] = 1 + gain
+        return out
 
     def wait(self, duration_s: float) -> None:
         if self.drift_sigma > 0 and duration_s > 0:

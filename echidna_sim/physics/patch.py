@@ -19,7 +19,8 @@ from echidna_sim.physics.golf import GolfResult, GolfSettings, run_golf
 from echidna_sim.physics.nonideal import sample_spine_params
 from echidna_sim.physics.spine_model import SpinePreset
 
-__all__ = ["hex_patch_mm", "patch_targets_mm", "PatchRun", "run_patch", "step_drift"]
+__all__ = ["hex_patch_mm", "patch_targets_mm", "PatchRun", "run_patch", "step_drift", "at_seconds",
+           "measured_within"]  # fmt: skip
 
 
 def hex_patch_mm(pitch_mm: float, n: int) -> np.ndarray:
@@ -102,6 +103,37 @@ def run_patch(
     metrology = metrology_for(preset, pivots, rng_metro)
     result = run_golf(sim, targets, nominal, settings, rng_metro, metrology=metrology)
     return PatchRun(pivots, targets, result, sim, metrology)
+
+
+def measured_within(result: GolfResult, targets_mm: np.ndarray, driven: np.ndarray,
+                    tol_um: float, k: int) -> float:  # fmt: skip
+    """Share of the ``driven`` spines whose last measurement up to iteration ``k`` is within
+    ``tol_um`` of the target (a spine never measured is not)."""
+    last = np.full((len(targets_mm), 2), np.nan)
+    for m in result.measured_xy_mm[: k + 1]:
+        ok = np.isfinite(m).all(axis=1)
+        last[ok] = m[ok]
+    err = np.nan_to_num(np.hypot(*(last - targets_mm).T) * 1e3, nan=np.inf)
+    return float(np.mean(err[driven] <= tol_um))
+
+
+def at_seconds(result: GolfResult, targets_mm: np.ndarray, driven: np.ndarray, tol_um: float,
+               t_s: float, metrology=None) -> dict:  # fmt: skip
+    """Where golf stood ``t_s`` seconds into the field (AESOP's "10 um in under 60 s"), as
+    shares (%) of the ``driven`` spines [N] within ``tol_um`` of ``targets_mm`` [N, 2]:
+    ``within``, as the last exposure up to then read them; ``frame``, in the metrology's
+    frame then (the true position plus the camera's static distortion: the positioning error
+    without an exposure's noise); ``converged``, stopped by golf as converged by then."""
+    r = result
+    k = int(np.sum(r.iteration_end_s <= t_s))  # iterations measured by then
+    at = r.true_xy_mm[k] if metrology is None else metrology.frame_xy_mm(r.true_xy_mm[k])
+    used = r.iterations_used
+    moved_end = np.where(used > 0, r.iteration_end_s[np.maximum(used - 1, 0)], 0.0)
+    return {
+        "within": 100 * measured_within(r, targets_mm, driven, tol_um, k),
+        "frame": 100 * float(np.mean(np.hypot(*(at - targets_mm).T)[driven] * 1e3 <= tol_um)),
+        "converged": 100 * float(np.mean((r.converged & (moved_end <= t_s))[driven])),
+    }
 
 
 def step_drift(preset: SpinePreset, backend: str, n: int, hours: float = 24.0) -> float:
