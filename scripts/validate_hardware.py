@@ -3,7 +3,8 @@ table "Hardware, and the simulator before and after realism levels".
 
     python scripts/validate_hardware.py [--seeds 1 2 3 4 5 6 7 8] [--levels ideal hardware]
         [--designs fmos 4most-aesop despec-mohawk desi-echidna] [--field-cap-factor F]
-        [--json-out FILE] [--golf KEY=VALUE ...] [--exposure-s S]
+        [--json-out FILE] [--golf KEY=VALUE ...] [--exposure-s S] [--zeniths Z ...]
+        [--no-drive-figures]
 
 ``--golf`` (golf's settings, e.g. ``golf_moves=2 error_fraction=0.15 calibration_cycles=0``)
 and ``--exposure-s`` (the designs' metrology step) are for sensitivity studies; the defaults
@@ -160,6 +161,10 @@ def main() -> None:
                     help="golf settings for a sensitivity study, e.g. golf_moves=2")  # fmt: skip
     ap.add_argument("--exposure-s", type=float,
                     help="the designs' metrology step for a sensitivity study (s)")  # fmt: skip
+    ap.add_argument("--zeniths", type=float, nargs="+",
+                    help="only these of the designs' zenith distances (deg)")  # fmt: skip
+    ap.add_argument("--no-drive-figures", action="store_true",
+                    help="skip the single-spine figures (a sensitivity study)")  # fmt: skip
     ap.add_argument("--json-out")
     args = ap.parse_args()
     golf_values = {}
@@ -182,7 +187,7 @@ def main() -> None:
     out = {}
     for level in args.levels:
         for design in args.designs:
-            zeniths = FIELDS[design][3]
+            zeniths = [z for z in FIELDS[design][3] if args.zeniths is None or z in args.zeniths]
             for z in zeniths:
                 try:
                     rows = [field_run(design, s, level, z, args.field_cap_factor, golf_values,
@@ -194,6 +199,8 @@ def main() -> None:
                 out[f"{level} {design} zd {z:g}"] = agg
                 print(f"{level:8} {design:12} zd {z:>4g}: " + ", ".join(
                     f"{k} {v:.4g}" for k, v in agg.items()), flush=True)  # fmt: skip
+            if args.no_drive_figures:
+                continue
             fig = drive_figures(design, level)
             out[f"{level} {design} drive"] = fig
             print(f"{level:8} {design:12} drive: {json.dumps(fig)}", flush=True)

@@ -1,17 +1,19 @@
 """Validation of golf positioning on MuJoCo: the figures of docs/validation.md.
 
     python scripts/validate_positioning.py [--seeds 202 203 204] [--json-out FILE]
-        [--realism LEVEL] [--cases golf naive golf2 axes3 zenith60 fmos]
+        [--realism LEVEL] [--cases golf naive golf2 axes3 zenith60 fmos] [--fast-patches 100]
 
 For a 19-spine AESOP-like patch with the preset's default non-idealities and random targets over
 the patrol disc: the share of spines within 10 um, iterations and instrument time to configure
 (beside AESOP's 10 um in under a minute), the distribution of move errors as a fraction of the
 requested move and the share above e = 0.25 (the allocator's assumption), and overshoots.  The
 same patch with the naive scheme (paper Figure 1a), with a three-axis drive at 120 deg, tilted
-to 60 deg zenith distance, and an FMOS-like patch; then the fast model against these MuJoCo runs
-(two-sample KS; final errors in the metrology's frame, the true error plus the camera's static
-distortion, since the patches differ in size and so in the distortion they see).  Medians over
-seeds where several are given.
+to 60 deg zenith distance, and an FMOS-like patch; then the fast model against the golf runs,
+on ``--fast-patches`` patches of the same size (golf's field time box follows the longest plan of
+the field, so a patch's size changes its moves): two-sample KS on the move errors (all, first
+and later moves) and the final errors in the metrology's frame (the true error plus the
+camera's static distortion: each patch sees its own sample of it), and the shares within 10 um
+at 60 s (``patch.at_seconds``).  Medians over seeds where several are given.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from echidna_sim.physics.golf import GolfSettings
 from echidna_sim.physics.patch import at_seconds, run_patch
 
 CASES = ("golf", "naive", "golf2", "axes3", "zenith60", "fmos")  # --cases, in order
+FAST_SEED0 = 1000  # the fast model's patches: seeds 1000, 1001, ...
 
 
 def summary(run, e: float, step_um: float) -> dict:
@@ -64,6 +67,26 @@ def summary(run, e: float, step_um: float) -> dict:
     }
 
 
+def _comparable(runs: list) -> dict[str, np.ndarray]:
+    """What the fast model is compared on, pooled over patch runs: the move-error fractions
+    (all, first, later moves) and the final errors in the metrology's frame (the patches see
+    different samples of the camera's distortion)."""
+    frac = [f for r in runs for f in r.result.move_error_fraction]
+    return {
+        "move_error_fraction": np.array([x for f in frac for x in f]),
+        "final_error_um": np.concatenate([r.frame_error_um for r in runs]),
+        "first_move_error_fraction": np.array([f[0] for f in frac if f]),
+        "later_move_error_fraction": np.array([x for f in frac for x in f[1:]]),
+    }
+
+
+def _at60(runs: list) -> dict[str, float]:
+    """``patch.at_seconds`` at 60 s and 10 um, the mean over patch runs."""
+    rows = [at_seconds(r.result, r.targets_mm, np.ones(len(r.targets_mm), bool), 10.0, 60.0,
+                       r.metrology) for r in runs]  # fmt: skip
+    return {k: float(np.mean([row[k] for row in rows])) for k in rows[0]}
+
+
 def median_of(rows: list[dict]) -> dict:
     out = {}
     for key, value in rows[0].items():
@@ -79,6 +102,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[202, 203, 204])
     ap.add_argument("--spines", type=int, default=19)
+    ap.add_argument("--fast-patches", type=int, default=100,
+                    help="fast-model patches of the same size to compare with")  # fmt: skip
     ap.add_argument("--json-out")
     ap.add_argument(
         "--realism",
@@ -137,26 +162,11 @@ def main(argv=None) -> int:
             flush=True,
         )
     mj = runs["aesop golf"]
-    fast = run_patch(aesop, 1000, 99, backend="fast")
-    pooled = {
-        "move_error_fraction": np.concatenate([r.move_fractions() for r in mj]),
-        # in the metrology's frame: the patches differ in size, so in the distortion they see
-        "final_error_um": np.concatenate([r.frame_error_um for r in mj]),
-        "first_move_error_fraction": np.array(
-            [f[0] for r in mj for f in r.result.move_error_fraction]
-        ),
-        "later_move_error_fraction": np.array(
-            [x for r in mj for f in r.result.move_error_fraction for x in f[1:]]
-        ),
-    }
-    fast_stats = {
-        "move_error_fraction": fast.move_fractions(),
-        "final_error_um": fast.frame_error_um,
-        "first_move_error_fraction": np.array([f[0] for f in fast.result.move_error_fraction]),
-        "later_move_error_fraction": np.array(
-            [x for f in fast.result.move_error_fraction for x in f[1:]]
-        ),
-    }
+    # the fast model on patches of the same size (golf's field time box follows the field's
+    # longest plan, so a patch's size changes its moves), seeds apart from MuJoCo's
+    fast = [run_patch(aesop, args.spines, FAST_SEED0 + k, backend="fast")
+            for k in range(args.fast_patches)]  # fmt: skip
+    pooled, fast_stats = _comparable(mj), _comparable(fast)
     ks = {}
     for key in pooled:
         test = ks_2samp(fast_stats[key], pooled[key])
@@ -166,17 +176,13 @@ def main(argv=None) -> int:
         print(f"fast vs MuJoCo, {key}: KS D = {test.statistic:.3f}, p = {test.pvalue:.3f} "
               f"(medians {medians[0]:.3f} and {medians[1]:.3f})")  # fmt: skip
     results["fast_vs_mujoco_ks"] = ks
-    # AESOP's "10 um in under 60 s" on the same patch, pooled over the seeds' spines
-    mine = [at_seconds(r.result, r.targets_mm, np.ones(len(r.targets_mm), bool), 10.0, 60.0,
-                       r.metrology) for r in mj]  # fmt: skip
-    pooled_60 = {k: float(np.mean([m[k] for m in mine])) for k in mine[0]}
-    n_fast = len(fast.targets_mm)
-    fast_60 = at_seconds(fast.result, fast.targets_mm, np.ones(n_fast, bool), 10.0, 60.0,
-                         fast.metrology)  # fmt: skip
-    results["within_10um_at_60s_pct_fast_mujoco"] = {k: (fast_60[k], pooled_60[k])
-                                                      for k in fast_60}  # fmt: skip
-    both = ", ".join(f"{k} {fast_60[k]:.1f}% and {pooled_60[k]:.1f}%" for k in fast_60)
-    print(f"within 10 um at 60 s, fast and MuJoCo (mean over seeds): {both}")
+    results["mujoco_golf_samples"] = {k: v.tolist() for k, v in pooled.items()}
+    # AESOP's "10 um in under 60 s" on the same patches, the mean over them
+    at60 = [_at60(runs) for runs in (fast, mj)]
+    results["within_10um_at_60s_pct_fast_mujoco"] = {k: (at60[0][k], at60[1][k])
+                                                      for k in at60[0]}  # fmt: skip
+    both = ", ".join(f"{k} {at60[0][k]:.1f}% and {at60[1][k]:.1f}%" for k in at60[0])
+    print(f"within 10 um at 60 s, fast and MuJoCo (mean over patches): {both}")
     if args.json_out:
         with open(args.json_out, "w") as fh:
             json.dump(results, fh, indent=2)
