@@ -228,17 +228,19 @@ def test_a_pad_carried_by_the_carriage_falls_short_of_the_reference(aesop_hw):
 
 def test_fast_model_follows_mujoco_at_the_hardware_level(aesop_hw):
     """The fast model refitted on the rough physics against held-out MuJoCo spines (seed
-    202; the fit used seed 7): the same golf, metrology and realism (two-sample KS; final
-    errors in the metrology's frame, as the patches see different samples of its distortion)."""
+    202; the fit used seed 7): the same golf, metrology and realism, on 30 fast patches of the
+    same size (golf's field time box follows the field's longest plan); two-sample KS, final
+    errors in the metrology's frame, as the patches see different samples of its distortion."""
     from scipy.stats import ks_2samp
 
     from echidna_sim.physics.patch import run_patch
 
     mujoco = run_patch(aesop_hw, 7, 202, backend="mujoco")
-    fast = run_patch(aesop_hw, 200, 202, backend="fast")
-    assert mujoco.result.metrology_s_per_step == fast.result.metrology_s_per_step == 5.0
-    for a, b in ((mujoco.move_fractions(), fast.move_fractions()),
-                 (mujoco.frame_error_um, fast.frame_error_um)):  # fmt: skip
+    fast = [run_patch(aesop_hw, 7, 1000 + k, backend="fast") for k in range(30)]
+    assert mujoco.result.metrology_s_per_step == fast[0].result.metrology_s_per_step == 5.0
+    fast_moves = np.concatenate([f.move_fractions() for f in fast])
+    fast_frame = np.concatenate([f.frame_error_um for f in fast])
+    for a, b in ((mujoco.move_fractions(), fast_moves), (mujoco.frame_error_um, fast_frame)):
         assert ks_2samp(a, b).pvalue > 1e-3
     assert np.median(mujoco.move_fractions()) > 0.05  # rougher than the rigid seat's 0.037
 
