@@ -68,8 +68,9 @@ def main(argv=None) -> int:
     return 0
 
 
-def same_as_golden(fresh: dict, path) -> None:
-    """Assert that ``fresh`` (``demo_data``) equals the golden data at ``path``."""
+def same_as_golden(fresh: dict, path, atol: dict[str, float] | None = None) -> None:
+    """Assert that ``fresh`` (``demo_data``) equals the golden data at ``path``: floats to
+    1e-12 relative, or within ``atol[key]`` (absolute) for the keys named there."""
     with np.load(path) as z:
         golden = {k: z[k] for k in z.files}
     assert sorted(fresh) == sorted(golden)
@@ -77,6 +78,10 @@ def same_as_golden(fresh: dict, path) -> None:
         got = fresh[key]
         assert got.shape == want.shape, key
         if np.issubdtype(want.dtype, np.floating):
+            if key in (atol or {}):
+                np.testing.assert_allclose(got, want, rtol=0, atol=atol[key], equal_nan=True,
+                                           err_msg=key)  # fmt: skip
+                continue
             np.testing.assert_allclose(got, want, rtol=1e-12, atol=0, equal_nan=True, err_msg=key)
         else:
             np.testing.assert_array_equal(got, want, err_msg=key)
