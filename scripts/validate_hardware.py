@@ -4,11 +4,12 @@ table "Hardware, and the simulator before and after realism levels".
     python scripts/validate_hardware.py [--seeds 1 2 3 4 5 6 7 8] [--levels ideal hardware]
         [--designs fmos 4most-aesop despec-mohawk desi-echidna] [--field-cap-factor F]
         [--json-out FILE] [--golf KEY=VALUE ...] [--exposure-s S] [--zeniths Z ...]
-        [--no-drive-figures]
+        [--no-drive-figures] [--mujoco-spines N]
 
 ``--golf`` (golf's settings, e.g. ``golf_moves=2 error_fraction=0.15 calibration_cycles=0``)
 and ``--exposure-s`` (the designs' metrology step) are for sensitivity studies; the defaults
-are the designs'.
+are the designs'.  ``--mujoco-spines N`` runs instead each field's N central spines on MuJoCo
+and on the fast model side by side (the shares at 60 s, within and lost).
 
 Whole fields on the fast move model (fitted to MuJoCo at the same level), each seed a fresh
 instrument (its failure population), allocation (Poisson targets) and metrology:
@@ -61,7 +62,8 @@ FIELDS = {  # design: (field deg, tolerance um, iterations, zenith distances)
 
 
 def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None,
-              golf_values=None, exposure_s: float | None = None) -> dict:  # fmt: skip
+              golf_values=None, exposure_s: float | None = None, backend: str = "fast",
+              spines: int | None = None) -> dict:  # fmt: skip
     field_deg, tol, iterations, _ = FIELDS[design]
     base = AllocationConfig(geometry=design, catalog="poisson", field_deg=field_deg, passes=1,
                             seed=seed, anneal=AnnealSettings(trials_per_sp=300))  # fmt: skip
@@ -73,7 +75,8 @@ def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None,
                         **(golf_values or {}))  # fmt: skip
     study = {} if exposure_s is None else {"exposure_s": exposure_s}
     pos = run_position(PositionConfig(allocation="(memory)", pass_number=1, seed=seed,
-                                      backend="fast", zenith_deg=zenith, realism=level,
+                                      backend=backend, spines=spines, zenith_deg=zenith,
+                                      realism=level,
                                       golf=golf), fast_options=study,
                        allocation=alloc)  # fmt: skip
     r, sel = pos.result, pos.selection
@@ -147,6 +150,33 @@ def drive_figures(design: str, level: str) -> dict:
     return out
 
 
+SIDE_KEYS = ("frame_within_at_60s_pct", "converged_by_60s_pct", "within_at_60s_pct",
+             "within_final_measured_pct", "lost_pct")  # fmt: skip
+
+
+def side_by_side(args, golf_values: dict) -> int:
+    """The same fields' central spines positioned on MuJoCo and on the fast model (the same
+    allocation, failure population, metrology and golf; the patch's own field time box)."""
+    out = {}
+    for level in args.levels:
+        for design in args.designs:
+            for z in [z for z in FIELDS[design][3] if args.zeniths is None or z in args.zeniths]:
+                rows = {b: [field_run(design, s, level, z, args.field_cap_factor, golf_values,
+                                      args.exposure_s, b, args.mujoco_spines)
+                            for s in args.seeds] for b in ("mujoco", "fast")}  # fmt: skip
+                agg = {b: {k: float(np.mean([r[k] for r in rows[b]])) for k in SIDE_KEYS}
+                       for b in rows}  # fmt: skip
+                out[f"{level} {design} zd {z:g} central {args.mujoco_spines}"] = agg
+                print(f"{level:8} {design:12} zd {z:>4g}, {args.mujoco_spines} central spines, "
+                      "MuJoCo / fast: " + ", ".join(
+                          f"{k} {agg['mujoco'][k]:.4g} / {agg['fast'][k]:.4g}" for k in SIDE_KEYS),
+                      flush=True)  # fmt: skip
+    if args.json_out:
+        with open(args.json_out, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return 0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(1, 9)))
@@ -165,6 +195,9 @@ def main() -> None:
                     help="only these of the designs' zenith distances (deg)")  # fmt: skip
     ap.add_argument("--no-drive-figures", action="store_true",
                     help="skip the single-spine figures (a sensitivity study)")  # fmt: skip
+    ap.add_argument("--mujoco-spines", type=int, metavar="N",
+                    help="instead: each field's N central spines on MuJoCo and on the fast "
+                    "model, side by side (the 60 s shares)")  # fmt: skip
     ap.add_argument("--json-out")
     args = ap.parse_args()
     golf_values = {}
@@ -184,6 +217,10 @@ def main() -> None:
         ap.error(f"--golf: {exc}")
     if args.exposure_s is not None and not args.exposure_s >= 0:
         ap.error(f"--exposure-s {args.exposure_s:g}: must be at least 0")
+    if args.mujoco_spines is not None:
+        if args.mujoco_spines < 1:
+            ap.error(f"--mujoco-spines {args.mujoco_spines}: must be at least 1")
+        sys.exit(side_by_side(args, golf_values))
     out = {}
     for level in args.levels:
         for design in args.designs:

@@ -122,6 +122,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if "golf" not in args.cases:
         ap.error("--cases must include golf (the fast model is compared on it)")
+    if args.fast_patches < 1 or args.spines < 1:
+        ap.error(f"--fast-patches {args.fast_patches} and --spines {args.spines}: at least 1")
     aesop = load_spine_preset("aesop").replace("realism", level=args.realism)
     e = 0.25
     step = aesop.full_drive_um * aesop.geometry.lever_ratio  # as position.py's long moves
