@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import sys
 
@@ -61,15 +62,34 @@ FIELDS = {  # design: (field deg, tolerance um, iterations, zenith distances)
 }
 
 
+@functools.cache
+def _allocated(design: str, seed: int, level: str):
+    """The field's allocation (Poisson targets) and its hardware (failure population) at
+    ``level``: the same for each zenith distance and backend it is positioned with, so made
+    once (positioning only reads it)."""
+    base = AllocationConfig(
+        geometry=design,
+        catalog="poisson",
+        field_deg=FIELDS[design][0],
+        passes=1,
+        seed=seed,
+        anneal=AnnealSettings(trials_per_sp=300),
+    )
+    cfg, hardware = on_hardware(base, level)
+    run = run_allocation(cfg)
+    return allocation_of(run, {"hardware": hardware} if hardware else None), hardware
+
+
+def _zeniths(design: str, wanted) -> list[float]:
+    """The design's zenith distances, only those in ``wanted`` (``--zeniths``) if given."""
+    return [z for z in FIELDS[design][3] if wanted is None or z in wanted]
+
+
 def field_run(design: str, seed: int, level: str, zenith: float, field_cap=None,
               golf_values=None, exposure_s: float | None = None, backend: str = "fast",
               spines: int | None = None) -> dict:  # fmt: skip
-    field_deg, tol, iterations, _ = FIELDS[design]
-    base = AllocationConfig(geometry=design, catalog="poisson", field_deg=field_deg, passes=1,
-                            seed=seed, anneal=AnnealSettings(trials_per_sp=300))  # fmt: skip
-    cfg, hardware = on_hardware(base, level)
-    run = run_allocation(cfg)
-    alloc = allocation_of(run, {"hardware": hardware} if hardware else None)
+    _, tol, iterations, _ = FIELDS[design]
+    alloc, hardware = _allocated(design, seed, level)
     boxed = {} if field_cap is None else {"field_cap_factor": field_cap}  # None: golf's own
     golf = GolfSettings(tolerance_um=tol, max_iterations=iterations, **boxed,
                         **(golf_values or {}))  # fmt: skip
@@ -160,7 +180,7 @@ def side_by_side(args, golf_values: dict) -> int:
     out = {}
     for level in args.levels:
         for design in args.designs:
-            for z in [z for z in FIELDS[design][3] if args.zeniths is None or z in args.zeniths]:
+            for z in _zeniths(design, args.zeniths):
                 rows = {b: [field_run(design, s, level, z, args.field_cap_factor, golf_values,
                                       args.exposure_s, b, args.mujoco_spines)
                             for s in args.seeds] for b in ("mujoco", "fast")}  # fmt: skip
@@ -224,8 +244,7 @@ def main() -> None:
     out = {}
     for level in args.levels:
         for design in args.designs:
-            zeniths = [z for z in FIELDS[design][3] if args.zeniths is None or z in args.zeniths]
-            for z in zeniths:
+            for z in _zeniths(design, args.zeniths):
                 try:
                     rows = [field_run(design, s, level, z, args.field_cap_factor, golf_values,
                                       args.exposure_s) for s in args.seeds]  # fmt: skip

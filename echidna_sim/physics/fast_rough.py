@@ -56,6 +56,7 @@ FRICTION_STEP = 1.1  # the friction factor of the second measurement (the slope'
 CHUNK = 50  # spines per MuJoCo field of the fit
 GRADIENT_CHUNK = 10  # spines per MuJoCo field of the gradients' open-loop moves
 MIX_COUNTS = ((20, 20), (15, 45), (45, 15))  # alternating, first minority, second minority
+MIX_ROLES = ((0, 0), (1, 2), (2, 1))  # which gain (A, M, B) each move gives each member
 
 
 def _call(job):
@@ -114,21 +115,19 @@ def _mixing(sim, home: np.ndarray, axes: int) -> np.ndarray:
     pairs = _mirrored_pairs(axes)
     n = sim.n
     gains = np.zeros((n, len(pairs), 2, 3))
+    bases = [np.stack([home[:, :, j1], home[:, :, j2]], axis=2) for j1, j2 in pairs]
+    solvable = [np.abs(np.linalg.det(b)) > 1e-3 for b in bases]  # a stalled direction: no gain
     for p in range(0, len(pairs), 2):
-        for k, counts in enumerate(MIX_COUNTS):
+        for counts, role in zip(MIX_COUNTS, MIX_ROLES, strict=True):
             for q in (p, p + 1):  # out, and back by the mirror
-                j1, j2 = pairs[q]
                 start = sim.tips_rel_mm()
-                sim.move(np.tile([j1, j2], (n, 1)), np.tile(counts, (n, 1)), record_every=64)
+                sim.move(np.tile(pairs[q], (n, 1)), np.tile(counts, (n, 1)), record_every=64)
                 sim.rest(0.005)
                 moved = (sim.tips_rel_mm() - start) * 1e3
-                basis = np.stack([home[:, :, j1], home[:, :, j2]], axis=2)
-                ok = np.abs(np.linalg.det(basis)) > 1e-3  # a stalled direction: no gain
+                ok = solvable[q]
                 alpha = np.zeros((n, 2))
-                alpha[ok] = np.linalg.solve(basis[ok], moved[ok][:, :, None])[:, :, 0]
+                alpha[ok] = np.linalg.solve(bases[q][ok], moved[ok][:, :, None])[:, :, 0]
                 ratio = np.where(ok[:, None], alpha / np.asarray(counts) - 1.0, 0.0)
-                # alternating: A of both; (15, 45): M of the first, B of the second; and back
-                role = {0: (0, 0), 1: (1, 2), 2: (2, 1)}[k]
                 for member in (0, 1):
                     gains[:, q, member, role[member]] = ratio[:, member]
     return np.clip(gains, -0.9, 3.0)  # a stalled spine's ratio is meaningless
