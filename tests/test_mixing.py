@@ -8,7 +8,7 @@ import pytest
 from echidna_sim.design import load_spine_preset
 from echidna_sim.physics.calibration import measured_steps
 from echidna_sim.physics.fast_model import FastBackend, load_fast_model, nominal_from_fit
-from echidna_sim.physics.fast_rough import RoughSpines, _mirrored_pairs, _mixing
+from echidna_sim.physics.fast_rough import SETTLE_S, RoughSpines, _mirrored_pairs, _mixing
 from echidna_sim.physics.field import FieldSim
 from echidna_sim.physics.golf import Metrology
 from echidna_sim.physics.nonideal import sample_spine_params
@@ -17,12 +17,13 @@ from echidna_sim.physics.stepsize import weak_gain
 
 def _gains(sim, preset) -> np.ndarray:
     """[N, P, 2, 3] the mixing gains (A, M, B) of ``sim``'s spines, against pure steps
-    measured from home by noise-free 30-cycle bursts."""
+    measured from home by noise-free 30-cycle bursts (no settled extra taken off: on both
+    backends alike)."""
     exact = Metrology(0.0, 0.0, np.random.default_rng(0))
     fit = load_fast_model(preset.replace("realism", level="hardware"), 0.0)
     home = measured_steps(sim, exact, nominal_from_fit(preset, fit, sim.n),
-                          np.ones(sim.n, bool), 30, 0.005)  # fmt: skip
-    return _mixing(sim, home, preset.drive.axes)
+                          np.ones(sim.n, bool), 30, SETTLE_S)  # fmt: skip
+    return _mixing(sim, home, np.zeros(home.shape[0::2]), 30, preset.drive.axes)
 
 
 def _mujoco(preset, n: int, seed: int) -> FieldSim:
@@ -57,8 +58,9 @@ def test_ideal_spines_step_alike_however_their_moves_interleave():
     assert np.all(np.abs(np.median(gains, axis=(0, 1, 2))) < 0.02)
 
 
-def _spines(a: float, m: float, b: float) -> RoughSpines:
-    """Two AESOP spines of a synthetic rough fit whose every pair has the gains (a, m, b)."""
+def _spines(a: float, m: float, b: float, extra: float | None = None) -> RoughSpines:
+    """Two AESOP spines of a synthetic rough fit whose every pair has the gains (a, m, b) and
+    every direction the settled extra ``extra`` (bursts of 10; None: a fit without it)."""
     preset = load_spine_preset("aesop").replace("realism", level="hardware")
     pairs = _mirrored_pairs(2)
     steps = np.zeros((1, 2, 4))
@@ -71,6 +73,8 @@ def _spines(a: float, m: float, b: float) -> RoughSpines:
         "mixing_pairs": [list(p) for p in pairs],
         "mixing_gain": np.tile([[a, m, b]], (1, len(pairs), 2, 1)).tolist(),
     }
+    if extra is not None:
+        fit |= {"burst_cycles": 10, "rest_extra_cycles": np.full((1, 4), extra).tolist()}
     return RoughSpines(fit, preset, 2, np.random.default_rng(0))
 
 
@@ -93,3 +97,17 @@ def test_the_mixing_factor_joins_the_measured_gains():
     old = {k: v for k, v in fit.items() if not k.startswith("mixing_")}
     plain = RoughSpines(old, preset, 3, np.random.default_rng(0))
     assert np.all(plain.mixing(np.tile([0, 2], (3, 1)), np.full((3, 2), 10)) == 1.0)
+
+
+def test_effective_cycles_join_the_mixing_and_the_settled_extra():
+    """``(c (1 + m) + r) b / (b + r)`` in cycles of the fitted bursts: a burst of the fit's
+    length is itself, a short move goes further, a member with no cycles stays, a direction
+    given twice settles once, and a fit without the extra keeps the mixing alone."""
+    rough = _spines(0.1, 0.2, -0.02, extra=0.3)
+    dirs = np.array([[0, 2], [1, 1]])
+    got = rough.effective_cycles(dirs, np.array([[10, 0], [2, 3]]))
+    assert np.allclose(got, [[10.0, 0.0], [2.3 * 10 / 10.3, 3 * 10 / 10.3]])
+    got = rough.effective_cycles(dirs[:1], np.array([[20, 20]]))
+    assert np.allclose(got, (20 * 1.1 + 0.3) * 10 / 10.3)
+    plain = _spines(0.1, 0.2, -0.02)
+    assert np.allclose(plain.effective_cycles(dirs[:1], np.array([[20, 20]])), 22.0)

@@ -237,8 +237,9 @@ class FastBackend:
     def _displacement(self, dirs, counts, start) -> np.ndarray:
         rows = np.arange(self.n)
         disp = np.zeros((self.n, 2))
-        # the rough steps of an interleaved move: each direction's own factor, and the pair's
-        effective = self.rough.mixing(dirs, counts) * counts if self.rough is not None else None
+        # the rough steps of an interleaved move: each direction's own factor, the pair's, and
+        # the settled extra
+        effective = self.rough.effective_cycles(dirs, counts) if self.rough is not None else None
         for _ in range(2):  # gains at the path's midpoint, from the first estimate of the end
             mid = start + 0.5 * disp * 1e-3
             if effective is not None:
