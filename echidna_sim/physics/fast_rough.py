@@ -25,8 +25,8 @@ with the design's spreads, balance and seat):
 * ``rest_extra_cycles`` [M, D]: the settled extra ``r`` of each direction: once a move of
   ``c`` cycles has rested for golf's settling time (``SETTLE_S``; every rest of the fit is
   that long), it has moved ``s (c + r)`` with ``s`` the step of a long run, as the seat's
-  compliance lets the ball on after the drive stops (AESOP: r about 0.3, so a 2-cycle move
-  goes 15% further than two steps; ``burst_cycles`` is ``b``, the bursts' length);
+  compliance lets the ball on after the drive stops (AESOP: r 0.26 in the median, so a 2-cycle
+  move goes 13% further than two steps; ``burst_cycles`` is ``b``, the bursts' length);
 * ``mixing_pairs`` [P, 2] and ``mixing_gain`` [M, P, 2, 3]: how a move that interleaves two
   directions (golf's moves do) steps beyond the sum of their pure bursts.  Near the threshold
   a cycle that follows cycles on the other axis steps further (at ``ideal``, no threshold, it
