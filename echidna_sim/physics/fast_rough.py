@@ -19,8 +19,8 @@ with the design's spreads, balance and seat):
   own term below; measured with it on, its patches would be counted twice);
 * ``direction_gain_per_patrol`` [k, D, 2]: the same spines' gradient of each direction's
   step: in AESOP's MuJoCo spines a step outwards shortens as the tip goes out and one inwards
-  lengthens (at 0.6 of the patrol radius out along +x, +x steps 2% shorter than at home and
-  -x steps 4% longer); the backend adds the fitted spines' mean of its difference from the
+  lengthens (at 0.6 of the patrol radius out along +x the -x step grows some 4 points more
+  than the +x step); the backend adds the fitted spines' mean of its difference from the
   spine's own gradient (a spine's own would carry its bursts' noise);
 * ``rest_extra_cycles`` [M, D]: the settled extra ``r`` of each direction: once a move of
   ``c`` cycles has rested for golf's settling time (``SETTLE_S``; every rest of the fit is
