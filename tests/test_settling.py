@@ -55,9 +55,10 @@ def _short_over_long(sim, preset) -> float:
 
 
 def test_a_settled_short_move_goes_further_and_the_fast_model_follows(aesop_hw):
-    """MuJoCo: a 2-cycle move, settled, goes about 10-15% further per cycle than a 30-cycle
-    one (the extra r is about 0.3 steps a move); the fast model's spines drawn from the
-    committed fit agree within 0.04.  The rigid seat of ``ideal`` has no such extra."""
+    """MuJoCo: a 2-cycle move, settled, goes about 10% further per cycle than a 30-cycle one
+    (the extra r is about a quarter of a step a move); the fast model's spines drawn from the
+    committed fit agree within 0.04 (1.12; the fits of before, without the extra, gave 1.00).
+    The rigid seat of ``ideal`` has no such extra."""
     mujoco = _short_over_long(_mujoco(aesop_hw, 10), aesop_hw)
     fast = _short_over_long(_fast(aesop_hw, 300), aesop_hw)
     assert mujoco > 1.06, mujoco
@@ -83,9 +84,10 @@ def _inward_minus_outward(sim, preset) -> float:
 
 
 def test_off_home_a_step_outwards_is_shorter_than_one_inwards(aesop_hw):
-    """MuJoCo: out along +x at 0.6 of the patrol radius the -x step has grown some 3-8 points
-    more than the +x step; the fast model gives the same within 0.03, and its committed fit
-    has each direction's gradient pointing that way (outwards shorter)."""
+    """MuJoCo: out along +x at 0.6 of the patrol radius the -x step has grown about 4 points
+    more than the +x step; the fast model gives the same within 0.03 (the fits of before, with
+    one gradient per spine, gave -0.3), and its committed fit has each direction's gradient
+    pointing that way (outwards shorter)."""
     mujoco = _inward_minus_outward(_mujoco(aesop_hw, 10), aesop_hw)
     fast = _inward_minus_outward(_fast(aesop_hw, 300), aesop_hw)
     assert mujoco > 0.02, mujoco
