@@ -234,7 +234,7 @@ def _gradients(preset, params, pivots, zenith_deg, offset_fraction):
     patrol = preset.geometry.patrol_radius_mm
     nd = 2 * preset.drive.axes
     home, _ = _bursts(sub, nd, 2, 10)
-    offsets, changes, by_dir = [], [], []
+    offsets, changes = [], []
     for direction in (0, 2):
         out_len = np.maximum(np.linalg.norm(home[:, :, direction], axis=1), 0.05)
         n_go = np.rint(offset_fraction * patrol * 1e3 / out_len).astype(int)
@@ -245,19 +245,18 @@ def _gradients(preset, params, pivots, zenith_deg, offset_fraction):
         there, _ = _bursts(sub, nd, 2, 10)
         ratio = np.linalg.norm(there, axis=1) / np.maximum(np.linalg.norm(home, axis=1), 0.05)
         offsets.append(here / patrol)
-        changes.append(np.median(ratio, axis=1) - 1.0)
-        by_dir.append(ratio - 1.0)
+        changes.append(ratio - 1.0)
         back_len = np.maximum(np.linalg.norm(there[:, :, direction + 1], axis=1), 0.05)
         gone = np.linalg.norm(sub.tips_rel_mm() - start, axis=1)
         n_back = np.rint(gone * 1e3 / back_len).astype(int)
         sub.run([np.full(int(c), direction + 1) for c in np.minimum(n_back, n_go * 3)],
                 record_every=64)  # fmt: skip
     basis = np.stack(offsets, axis=1)
-    rhs = np.stack(changes, axis=1)
+    each = np.stack(changes, axis=1)  # [N, 2 offsets, D]
+    rhs = np.median(each, axis=2)  # the median over directions
     solvable = np.abs(np.linalg.det(basis)) > 1e-3
     grads = np.zeros((len(pivots), 2))
     grads[solvable] = np.linalg.solve(basis[solvable], rhs[solvable][:, :, None])[:, :, 0]
-    each = np.stack(by_dir, axis=1)  # [N, 2 offsets, D]
     dirs = np.zeros((len(pivots), nd, 2))
     dirs[solvable] = np.linalg.solve(basis[solvable], each[solvable]).transpose(0, 2, 1)
     return np.clip(grads, -2.0, 2.0), np.clip(dirs, -2.0, 2.0)  # a stall's ratio: meaningless
